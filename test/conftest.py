@@ -1,0 +1,68 @@
+"""Shared pytest fixtures.
+
+ROS tests follow rclpy's own tests: each gets a fresh `rclpy.context.Context` initialised on a
+domain id of its own, so it sees neither another test's nor another process's traffic.
+Discovery is limited to this machine. The environment is set here, before anything imports
+rclpy.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+import os
+import sys
+from typing import TYPE_CHECKING
+
+import pytest
+
+sys.path.insert(0, os.path.dirname(__file__))
+
+from ros_helpers import (  # noqa: E402
+    domain_id_sequence,
+    private_session_domain_id,
+    session_domain_id_from_env,
+)
+
+if TYPE_CHECKING:
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+if not os.environ.get('ROS_DOMAIN_ID'):
+    os.environ['ROS_DOMAIN_ID'] = str(private_session_domain_id())
+os.environ.setdefault('MPLBACKEND', 'Agg')
+
+_SESSION_DOMAIN_ID = session_domain_id_from_env()
+_DOMAIN_IDS = domain_id_sequence(_SESSION_DOMAIN_ID)
+
+
+@pytest.fixture
+def ros_domain_id() -> int:
+    """Return a domain id used by no other test of this session (until the pool wraps)."""
+    return next(_DOMAIN_IDS)
+
+
+@pytest.fixture
+def ros_context(ros_domain_id: int) -> Iterator[Context]:
+    """Yield a fresh, initialised rclpy context on the test's private domain id."""
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain_id)
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture
+def executor(ros_context: Context) -> Iterator[SingleThreadedExecutor]:
+    """Yield a SingleThreadedExecutor on `ros_context`; it is shut down after the test."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    ex = SingleThreadedExecutor(context=ros_context)
+    try:
+        yield ex
+    finally:
+        ex.shutdown(timeout_sec=1.0)
