@@ -15,3 +15,19 @@ class LogFileError(PumaForceError, ValueError):
 
 class MessageDefinitionError(PumaForceError, LookupError):
     """A ROS message type's definition or type hash cannot be found or is malformed."""
+
+
+class ConfigurationError(PumaForceError, ValueError):
+    """A parameter, parameter file or scenario is invalid; the message names it and the fix."""
+
+
+class ScenarioNotFoundError(ConfigurationError, LookupError):
+    """A scenario name or file does not exist."""
+
+
+class UnstableGainsError(ConfigurationError):
+    """The controller gains violate the Routh stability condition for the stated stiffness."""
+
+
+class PlantDivergedError(PumaForceError, ArithmeticError):
+    """The plant's integration left the finite numbers; the step was not applied."""
