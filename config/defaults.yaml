@@ -1,0 +1,161 @@
+# Every parameter of every node with its default value (units in the comments).
+# Generated from puma_force_ros/parameters.py; test/test_parameters.py keeps the two equal.
+# Scenario files in scenarios/ overlay these.
+
+'/**':
+  ros__parameters:
+    # Name of the scenario this run executes.
+    scenario_name: 'custom'
+    # Control period T_e [s].
+    control_period_s: 0.005
+    # Length of the run in simulated time [s].
+    duration_s: 8.0
+    # Surface geometry.
+    environment.surface: 'plane'
+    # A point X_e of the plane [m].
+    environment.plane.point_m: [0.45, 0.04, 0.45]
+    # Normal of the plane pointing into the environment [1].
+    environment.plane.normal: [1.0, 0.0, 0.0]
+    # Mean x of the sine surface [m].
+    environment.sine.x_es_m: 0.2
+    # Amplitude dz of the sine surface [m].
+    environment.sine.amplitude_m: 0.03
+    # Period l of the sine surface along z [m].
+    environment.sine.period_m: 0.3
+    # Shift z_es of the sine surface along z [m].
+    environment.sine.z_es_m: 0.0
+    # Stiffness k_e of each interval [N/m] (the true environment; the controller uses the largest for its stability check).
+    environment.stiffness_n_per_m: [10000.0]
+    # Start time of each stiffness interval [s].
+    environment.switch_times_s: [0.0]
+    # Half-width of the settling band on the force [N].
+    metrics.force_band_n: 0.5
+    # Window after each event excluded from the steady-state force RMS [s].
+    metrics.settle_window_s: 0.5
+    # Direction of free motion for the position-error metrics [1].
+    metrics.free_axis: [0.0, 1.0, 0.0]
+
+plant:
+  ros__parameters:
+    # Clock mode.
+    mode: 'lockstep'
+    # Integration step h of the plant [s].
+    plant_step_s: 0.001
+    # Fixed-step integrator.
+    integrator: 'rk4'
+    # True tool point mass at the wrist centre [kg].
+    tool_mass_kg: 2.0
+    # Add the reflected rotor inertias G^2 J_m.
+    include_rotor_inertia: true
+    # Viscous friction per joint [N m s/rad].
+    viscous_friction_n_m_s: [0.0, 0.0, 0.0]
+    # Coulomb friction per joint [N m].
+    coulomb_friction_n_m: [0.0, 0.0, 0.0]
+    # Gravity along -z of the base [m/s^2].
+    gravity_m_per_s2: 9.81
+    # Saturation of each joint torque [N m].
+    torque_limit_n_m: [1000.0, 1000.0, 1000.0]
+    # Initial wrist-centre position [m] (the arm starts at rest there).
+    initial_position_m: [0.45, 0.04, 0.45]
+    # Realtime: ticks without a command before the watchdog brakes; lockstep: none.
+    command_timeout_ticks: 20
+    # Lockstep: wall time to wait for a command before reporting the controller stalled [s].
+    lockstep_timeout_s: 10.0
+
+ft_sensor:
+  ros__parameters:
+    # Constant force bias [N].
+    bias_n: [0.0, 0.0, 0.0]
+    # White noise standard deviation per axis [N].
+    noise_std_n: 0.0
+    # First-order low-pass cut-off [Hz]; 0 = off.
+    lowpass_hz: 0.0
+    # Delay in control periods; 0 = none.
+    delay_samples: 0
+    # Seed of the noise generator.
+    seed: 0
+
+trajectory:
+  ros__parameters:
+    # Kind of path.
+    path.type: 'hold'
+    # hold: the held point [m].
+    path.point_m: [0.45, 0.04, 0.45]
+    # hold: times of the position steps [s] (empty: none).
+    path.step_times_s: [0.0]
+    # hold: offsets of the steps, 3 numbers per step [m].
+    path.step_offsets_m: [0.0, 0.0, 0.0]
+    # ellipse: centre c [m].
+    path.center_m: [0.424, 0.3, 0.0]
+    # ellipse: cosine amplitude a [m].
+    path.cos_amplitude_m: [0.106, 0.0, 0.1]
+    # ellipse: sine amplitude b [m].
+    path.sin_amplitude_m: [0.0, 0.15, 0.0]
+    # ellipse: period T [s].
+    path.period_s: 8.0
+    # surface_sweep: start point A (y, z used) [m].
+    path.start_m: [0.175, 0.3, 0.2]
+    # surface_sweep: z of the end point B [m].
+    path.end_z_m: 0.5
+    # surface_sweep: rate of z [m/s].
+    path.speed_m_per_s: 0.05
+    # surface_sweep: planned depth into the surface along x [m].
+    path.offset_m: 0.0
+    # Magnitude of F_d [N].
+    force.magnitude_n: 0.0
+    # Direction of F_d.
+    force.direction: 'surface_normal'
+    # Direction of F_d when fixed [1].
+    force.fixed_direction: [1.0, 0.0, 0.0]
+
+controller:
+  ros__parameters:
+    # Control law: classical (eq. 9) or neural (eq. 31).
+    kind: 'neural'
+    # Desired inertia m_d [kg].
+    gains.md: 1.0
+    # Velocity gain k_v [N s/m].
+    gains.kv: 60.0
+    # Position gain k_p [N/m].
+    gains.kp: 1200.0
+    # Force integral gain k_i [m/(N s)].
+    gains.ki: 0.0006666666666666666
+    # Feed the measured force forward: auto = on for classical, off for neural.
+    force_feedforward: 'auto'
+    # Form of v: K_p (X_c - X) or the printed K_p E_p.
+    training_signal: 'consistent'
+    # Low-pass on the acceleration estimate [Hz]; 0 = off.
+    accel_filter_hz: 0.0
+    # Tool mass the controller believes in [kg].
+    model.tool_mass_kg: 2.0
+    # Nominal model includes rotor inertia.
+    model.include_rotor_inertia: true
+    # Hidden units n_H.
+    network.hidden_units: 6
+    # Learning rate eta.
+    network.learning_rate: 0.0008
+    # Momentum mu.
+    network.momentum: 0.9
+    # Initial weights.
+    network.init: 'zero'
+    # Standard deviation of random initial weights.
+    network.init_scale: 0.1
+    # Seed of the random initial weights.
+    network.seed: 0
+    # Multipliers of the inputs X_c [1/m], Xdot_d [s/m], Xddot_d [s^2/m], F_e [1/N].
+    network.input_scale: [1.0, 1.0, 1.0, 0.1]
+    # Bound on each component of phi [N].
+    network.output_limit: 200.0
+    # Ticks an input may be missing before the controller holds position.
+    stale_ticks: 20
+
+recorder:
+  ros__parameters:
+    # MCAP file to write (empty: runs/<timestamp>_<scenario>.mcap).
+    output_path: ''
+    # Regular expressions of the topics to record.
+    topics: ['.*']
+    # Chunk compression.
+    compression: 'zstd'
+    # Wall time between flushes [s].
+    flush_period_s: 1.0

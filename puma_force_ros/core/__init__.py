@@ -1,0 +1,1 @@
+"""ROS-free numpy core: model, environments, references, control laws, network, simulator."""

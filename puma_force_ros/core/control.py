@@ -1,0 +1,325 @@
+"""The dynamic external force feedback loop (paper sections 4-5), classical and neural.
+
+Symbols (base frame; gains are scalars times the identity):
+
+    X, Xdot      (3,) measured position [m] and velocity [m/s] of the controlled point
+    X_d ...      (3,) reference (see ``reference``); F_d (3,) desired force [N]
+    F_e          (3,) measured contact force exerted on the environment [N]
+    dX           (3,) force-loop correction, dX = K_i int (F_d - F_e) dt   [m]   (eq. 15)
+    X_c          (3,) position command X_d + dX [m]
+    U            (3,) M_d Xddot_d + K_v (Xdot_d - Xdot) + K_p (X_c - X)  [N]  (eq. 10)
+    phi          (3,) neural compensation [N] (zero for the classical law)
+    F            (3,) D^ M_d^-1 (U + phi) + H^ (+ F_e if fed forward)  [N]   (eqs. 9, 31)
+    tau          (3,) J^T F [N m], computed as M^ J^-1 (M_d^-1 (U + phi) - Jdot qd)
+                 + C^ qd + g^ (+ J^T F_e), the same quantity without forming J^-T
+    v            (3,) training signal [N]:
+                 'consistent': M_d Eddot_p + K_v Edot_p + K_p (X_c - X)
+                 'printed':    M_d Eddot_p + K_v Edot_p + K_p (X_d - X)   (eqs. 32, 34)
+                 with E_p = X_d - X; Eddot_p uses Xddot estimated by a backward difference
+                 of Xdot over one period, optionally low-passed.
+
+Gains: m_d [kg], k_v [N s/m], k_p [N/m], k_i [m/(N s)].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+
+from puma_force_ros.core.model import ArmParameters, Puma3Arm
+from puma_force_ros.core.network import NetworkConfig, NeuralCompensator
+from puma_force_ros.core.reference import ReferenceSample
+from puma_force_ros.errors import ConfigurationError, UnstableGainsError
+
+__all__ = [
+    'CONTROLLER_KINDS',
+    'ControllerConfig',
+    'ControllerOutput',
+    'ForcePositionController',
+    'Gains',
+    'check_routh',
+]
+
+CONTROLLER_KINDS = ('classical', 'neural')
+FEEDFORWARD_MODES = ('auto', 'on', 'off')
+TRAINING_SIGNALS = ('consistent', 'printed')
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Scalar gains of M_d, K_v, K_p, K_i (each times the 3x3 identity).
+
+    Parameters
+    ----------
+    md : float
+        Desired inertia m_d [kg].
+    kv : float
+        Velocity gain k_v [N s/m].
+    kp : float
+        Position gain k_p [N/m].
+    ki : float
+        Force integral gain k_i [m/(N s)].
+    """
+
+    md: float = 1.0
+    kv: float = 60.0
+    kp: float = 1200.0
+    ki: float = 8000.0 / (1200.0 * 1.0e4)
+
+    def __post_init__(self) -> None:
+        for name in ('md', 'kv', 'kp', 'ki'):
+            value = float(getattr(self, name))
+            if not (math.isfinite(value) and value > 0.0):
+                raise UnstableGainsError(
+                    f'gain {name} must be a positive finite number (Routh: m_d, k_v, k_p, '
+                    f'k_i > 0), got {value}.'
+                )
+            object.__setattr__(self, name, value)
+
+    @classmethod
+    def from_poles(
+        cls, w0_rad_s: float, damping: float, stiffness_n_per_m: float, md: float = 1.0
+    ) -> Gains:
+        """Gains placing the poles of eq. (40) at (s + w0)(s^2 + 2 xi w0 s + w0^2) (eq. 41).
+
+        Parameters
+        ----------
+        w0_rad_s : float
+            w0 [rad/s].
+        damping : float
+            xi [1].
+        stiffness_n_per_m : float
+            The environment stiffness k_e the gains are designed for [N/m].
+        md : float
+            m_d [kg].
+        """
+        kv = md * w0_rad_s * (1.0 + 2.0 * damping)
+        kp = md * w0_rad_s**2 * (1.0 + 2.0 * damping)
+        ki = md * w0_rad_s**3 / (kp * stiffness_n_per_m)
+        return cls(md, kv, kp, ki)
+
+    def routh_limit_n_per_m(self) -> float:
+        """Largest stable stiffness k_v / (m_d k_i) [N/m]."""
+        return self.kv / (self.md * self.ki)
+
+
+def check_routh(gains: Gains, stiffness_n_per_m: float) -> None:
+    """Refuse gains that make eq. (26) unstable for the stiffness ``k_e`` [N/m].
+
+    Routh on m_d s^3 + k_v s^2 + k_p s + k_p k_i k_e: stable iff all positive and
+    k_v > m_d k_i k_e.
+
+    Raises
+    ------
+    UnstableGainsError
+        With the numbers and the limit.
+    """
+    limit = gains.routh_limit_n_per_m()
+    if not stiffness_n_per_m < limit:
+        raise UnstableGainsError(
+            f'the gains violate the Routh condition k_v > m_d k_i k_e: k_v = {gains.kv:g} '
+            f'N s/m but m_d k_i k_e = {gains.md:g} * {gains.ki:.6g} * {stiffness_n_per_m:g} = '
+            f'{gains.md * gains.ki * stiffness_n_per_m:.6g}; with these gains the stiffness '
+            f'must stay below {limit:.6g} N/m. Lower k_i or m_d, or raise k_v.'
+        )
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Everything the controller needs besides its nominal robot model.
+
+    Parameters
+    ----------
+    kind : {'classical', 'neural'}
+        Eq. (9) or eq. (31).
+    gains : Gains
+        m_d, k_v, k_p, k_i.
+    control_period_s : float
+        T_e [s].
+    force_feedforward : {'auto', 'on', 'off'}
+        Add the measured F_e to F. 'auto': on for classical (eq. 9), off for neural (eq. 31).
+    training_signal : {'consistent', 'printed'}
+        Form of v; see the module docstring.
+    accel_filter_hz : float
+        Cut-off of a first-order low-pass on the Xddot estimate [Hz]; 0 = no filter.
+    network : NetworkConfig
+        Settings of the compensator (used by 'neural').
+    model : ArmParameters
+        The controller's nominal robot model (tool mass it believes in, no friction).
+    """
+
+    kind: str = 'neural'
+    gains: Gains = field(default_factory=Gains)
+    control_period_s: float = 0.005
+    force_feedforward: str = 'auto'
+    training_signal: str = 'consistent'
+    accel_filter_hz: float = 0.0
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    model: ArmParameters = field(default_factory=ArmParameters)
+
+    def __post_init__(self) -> None:
+        if self.kind not in CONTROLLER_KINDS:
+            raise ConfigurationError(
+                f'controller kind must be one of {CONTROLLER_KINDS}, got {self.kind!r}.'
+            )
+        if self.force_feedforward not in FEEDFORWARD_MODES:
+            raise ConfigurationError(
+                f'force_feedforward must be one of {FEEDFORWARD_MODES}, '
+                f'got {self.force_feedforward!r}.'
+            )
+        if self.training_signal not in TRAINING_SIGNALS:
+            raise ConfigurationError(
+                f'training_signal must be one of {TRAINING_SIGNALS}, '
+                f'got {self.training_signal!r}.'
+            )
+        if not (math.isfinite(self.control_period_s) and self.control_period_s > 0.0):
+            raise ConfigurationError(
+                f'control_period_s must be positive, got {self.control_period_s} s.'
+            )
+        if not (math.isfinite(self.accel_filter_hz) and self.accel_filter_hz >= 0.0):
+            raise ConfigurationError(
+                f'accel_filter_hz must be >= 0 (0 = off), got {self.accel_filter_hz} Hz.'
+            )
+
+    @property
+    def feedforward(self) -> bool:
+        """Whether the measured force is fed forward."""
+        if self.force_feedforward == 'auto':
+            return self.kind == 'classical'
+        return self.force_feedforward == 'on'
+
+
+@dataclass(frozen=True)
+class ControllerOutput:
+    """What one control tick produces (every signal the paper plots).
+
+    Attributes
+    ----------
+    tau : ndarray, (3,)
+        Joint torques [N m].
+    x, xd : ndarray, (3,)
+        X [m], Xdot [m/s].
+    x_c, dx : ndarray, (3,)
+        X_c [m], dX [m].
+    force_error : ndarray, (3,)
+        F_d - F_e [N].
+    v, phi : ndarray, (3,)
+        Training signal and compensation [N].
+    weight_norms : ndarray, (3,)
+        Norms of the network's W1, W2 and biases (zeros for classical).
+    """
+
+    tau: np.ndarray
+    x: np.ndarray
+    xd: np.ndarray
+    x_c: np.ndarray
+    dx: np.ndarray
+    force_error: np.ndarray
+    v: np.ndarray
+    phi: np.ndarray
+    weight_norms: np.ndarray
+
+
+class ForcePositionController:
+    """The controller of eqs. (9)-(10), (15) and (31)-(39), stepped once per T_e.
+
+    Parameters
+    ----------
+    config : ControllerConfig
+        Law, gains, switches and nominal model.
+    """
+
+    def __init__(self, config: ControllerConfig) -> None:
+        self._config = config
+        self._arm = Puma3Arm(config.model)
+        self._network = NeuralCompensator(config.network) if config.kind == 'neural' else None
+        fc = config.accel_filter_hz
+        self._accel_alpha = (
+            1.0 - math.exp(-2.0 * math.pi * fc * config.control_period_s) if fc > 0 else 1.0
+        )
+        self.reset()
+
+    @property
+    def config(self) -> ControllerConfig:
+        """The configuration in force."""
+        return self._config
+
+    @property
+    def network(self) -> NeuralCompensator | None:
+        """The compensator (None for the classical law)."""
+        return self._network
+
+    def reset(self) -> None:
+        """Clear the force integral, the acceleration estimate and the network."""
+        self._dx = np.zeros(3)
+        self._xd_prev: np.ndarray | None = None
+        self._xdd_est = np.zeros(3)
+        if self._network is not None:
+            self._network.reset()
+
+    def set_gains(self, gains: Gains) -> None:
+        """Change the gains live, keeping the integrator state (validated by the caller)."""
+        self._config = ControllerConfig(
+            self._config.kind,
+            gains,
+            self._config.control_period_s,
+            self._config.force_feedforward,
+            self._config.training_signal,
+            self._config.accel_filter_hz,
+            self._config.network,
+            self._config.model,
+        )
+
+    def step(
+        self, q: np.ndarray, qd: np.ndarray, f_e: np.ndarray, ref: ReferenceSample
+    ) -> ControllerOutput:
+        """One control tick from the tick's joint state, measured force and reference.
+
+        Parameters
+        ----------
+        q, qd : ndarray, (3,)
+            Joint positions [rad] and velocities [rad/s].
+        f_e : ndarray, (3,)
+            Measured contact force F_e [N].
+        ref : ReferenceSample
+            X_d, Xdot_d, Xddot_d, F_d of this tick.
+        """
+        cfg, g = self._config, self._config.gains
+        te = cfg.control_period_s
+        arm = self._arm
+        x = arm.fkine(q)
+        jac = arm.jacob0(q)
+        xd = jac @ qd
+        jdqd = arm.jdot_qd(q, qd)
+        m, cqd, grav = arm.dynamics_terms(q, qd)
+
+        force_error = ref.f_d - f_e
+        self._dx = self._dx + (g.ki * te) * force_error
+        x_c = ref.x_d + self._dx
+        u = g.md * ref.xdd_d + g.kv * (ref.xd_d - xd) + g.kp * (x_c - x)
+
+        if self._xd_prev is not None:
+            raw = (xd - self._xd_prev) / te
+            self._xdd_est = self._xdd_est + self._accel_alpha * (raw - self._xdd_est)
+        self._xd_prev = xd
+        position_term = x_c - x if cfg.training_signal == 'consistent' else ref.x_d - x
+        v = g.md * (ref.xdd_d - self._xdd_est) + g.kv * (ref.xd_d - xd) + g.kp * position_term
+
+        net = self._network
+        if net is not None:
+            inputs = net.inputs(x_c, ref.xd_d, ref.xdd_d, f_e)
+            hidden, phi = net.forward(inputs)
+            net.update(inputs, hidden, v)
+            weight_norms = net.weight_norms()
+        else:
+            phi = np.zeros(3)
+            weight_norms = np.zeros(3)
+
+        a_cmd = (u + phi) / g.md - jdqd
+        tau = m @ np.linalg.solve(jac, a_cmd) + cqd + grav
+        if cfg.feedforward:
+            tau = tau + jac.T @ f_e
+        return ControllerOutput(tau, x, xd, x_c, self._dx.copy(), force_error, v, phi,
+                                weight_norms)

@@ -1,0 +1,312 @@
+"""Scenarios as data: the true plant, the controller's nominal model, the reference, the gains.
+
+A ``Scenario`` is built from the nodes' parameter sets ({node: {dotted name: value}}, see
+``puma_force_ros.parameters``), so the offline simulator and the node graph read the same
+definition. Building validates across parameters, including the Routh condition of the
+gains for the largest stiffness the scenario states.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from puma_force_ros.core.control import ControllerConfig, Gains, check_routh
+from puma_force_ros.core.environment import (
+    ContactEnvironment,
+    Plane,
+    SineSurface,
+    StiffnessProfile,
+    Surface,
+)
+from puma_force_ros.core.model import ArmParameters, Puma3Arm
+from puma_force_ros.core.network import NetworkConfig
+from puma_force_ros.core.plant import PlantConfig
+from puma_force_ros.core.reference import (
+    EllipsePath,
+    ForceReference,
+    HoldPath,
+    Path,
+    Reference,
+    SurfaceSweepPath,
+)
+from puma_force_ros.core.sensor import FtSensorConfig
+from puma_force_ros.errors import ConfigurationError
+
+__all__ = [
+    'MetricsConfig',
+    'Scenario',
+    'build_controller_config',
+    'build_environment',
+    'build_plant_config',
+    'build_reference',
+    'build_scenario',
+    'build_sensor_config',
+    'build_surface',
+]
+
+Params = Mapping[str, Any]
+
+
+@dataclass(frozen=True)
+class MetricsConfig:
+    """How the run is scored (see README, "Metrics").
+
+    Attributes
+    ----------
+    force_band_n : float
+        Settling band on the normal force error [N].
+    settle_window_s : float
+        Time after each event excluded from the steady-state force RMS [s].
+    free_axis : ndarray, (3,)
+        Unit direction of free motion.
+    """
+
+    force_band_n: float = 0.5
+    settle_window_s: float = 0.5
+    free_axis: np.ndarray = field(default_factory=lambda: np.array([0.0, 1.0, 0.0]))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One complete closed-loop experiment.
+
+    Attributes
+    ----------
+    name : str
+        Scenario name.
+    duration_s, control_period_s : float
+        Run length and T_e [s].
+    plant : PlantConfig
+        The true arm and integration settings.
+    environment : ContactEnvironment
+        The true environment.
+    reference : Reference
+        X_d(t), F_d(t).
+    controller : ControllerConfig
+        The control law and its nominal model.
+    sensor : FtSensorConfig
+        The force sensor.
+    initial_position_m : ndarray, (3,)
+        Where the arm starts, at rest [m].
+    metrics : MetricsConfig
+        Scoring settings.
+    """
+
+    name: str
+    duration_s: float
+    control_period_s: float
+    plant: PlantConfig
+    environment: ContactEnvironment
+    reference: Reference
+    controller: ControllerConfig
+    sensor: FtSensorConfig
+    initial_position_m: np.ndarray
+    metrics: MetricsConfig
+
+    @property
+    def ticks(self) -> int:
+        """Number of control ticks in the run."""
+        return int(round(self.duration_s / self.control_period_s))
+
+    def initial_joint_positions(self) -> np.ndarray:
+        """q (3,) [rad] of the initial position on the model's inverse-kinematics branch."""
+        return Puma3Arm(self.plant.arm).ikine(self.initial_position_m)
+
+    def event_times(self) -> tuple[float, ...]:
+        """Start, reference steps and stiffness switches [s], sorted."""
+        times = {
+            0.0,
+            *self.reference.path.event_times(),
+            *self.environment.stiffness.event_times(),
+        }
+        return tuple(sorted(t for t in times if t < self.duration_s))
+
+    def with_controller(self, kind: str) -> Scenario:
+        """The same scenario run with another control law."""
+        return replace(self, controller=replace(self.controller, kind=kind))
+
+
+def build_surface(params: Params) -> Surface:
+    """The known surface from the shared ``environment.*`` parameters."""
+    kind = params['environment.surface']
+    if kind == 'plane':
+        return Plane(
+            np.asarray(params['environment.plane.point_m']),
+            np.asarray(params['environment.plane.normal']),
+        )
+    if kind == 'sine':
+        return SineSurface(
+            params['environment.sine.x_es_m'],
+            params['environment.sine.amplitude_m'],
+            params['environment.sine.period_m'],
+            params['environment.sine.z_es_m'],
+        )
+    raise ConfigurationError(f"environment.surface must be 'plane' or 'sine', got {kind!r}.")
+
+
+def build_environment(params: Params) -> ContactEnvironment:
+    """The true environment: the surface and its stiffness profile."""
+    stiffness = StiffnessProfile(
+        tuple(params['environment.stiffness_n_per_m']),
+        tuple(params['environment.switch_times_s']),
+    )
+    return ContactEnvironment(build_surface(params), stiffness)
+
+
+def build_plant_config(params: Params) -> PlantConfig:
+    """The plant settings from the plant node's parameters."""
+    arm = ArmParameters(
+        tool_mass_kg=params['tool_mass_kg'],
+        include_rotor_inertia=params['include_rotor_inertia'],
+        viscous_friction_n_m_s=tuple(params['viscous_friction_n_m_s']),
+        coulomb_friction_n_m=tuple(params['coulomb_friction_n_m']),
+        gravity_m_per_s2=params['gravity_m_per_s2'],
+    )
+    return PlantConfig(
+        arm,
+        params['plant_step_s'],
+        params['integrator'],
+        tuple(params['torque_limit_n_m']),
+    )
+
+
+def build_reference(params: Params) -> Reference:
+    """X_d(t) and F_d(t) from the trajectory node's parameters."""
+    surface = build_surface(params)
+    kind = params['path.type']
+    path: Path
+    if kind == 'hold':
+        times = list(params['path.step_times_s'])
+        offsets = np.asarray(params['path.step_offsets_m'], dtype=float)
+        if offsets.size != 3 * len(times):
+            raise ConfigurationError(
+                f'path.step_offsets_m must hold 3 numbers per step time: {len(times)} times '
+                f'but {offsets.size} numbers.'
+            )
+        offsets = offsets.reshape(-1, 3)
+        keep = [i for i in range(len(times)) if np.any(offsets[i] != 0.0)]
+        path = HoldPath(
+            np.asarray(params['path.point_m']),
+            tuple(times[i] for i in keep),
+            offsets[keep] if keep else np.zeros((0, 3)),
+        )
+    elif kind == 'ellipse':
+        path = EllipsePath(
+            np.asarray(params['path.center_m']),
+            np.asarray(params['path.cos_amplitude_m']),
+            np.asarray(params['path.sin_amplitude_m']),
+            params['path.period_s'],
+        )
+    elif kind == 'surface_sweep':
+        if not isinstance(surface, SineSurface):
+            raise ConfigurationError(
+                "path.type 'surface_sweep' follows a sine surface: set "
+                "environment.surface to 'sine'."
+            )
+        path = SurfaceSweepPath(
+            surface,
+            np.asarray(params['path.start_m']),
+            params['path.end_z_m'],
+            params['path.speed_m_per_s'],
+            params['path.offset_m'],
+        )
+    else:
+        raise ConfigurationError(f'unknown path.type {kind!r}.')
+    if params['force.direction'] == 'surface_normal':
+        force = ForceReference(params['force.magnitude_n'], surface=surface)
+    else:
+        force = ForceReference(
+            params['force.magnitude_n'], direction=np.asarray(params['force.fixed_direction'])
+        )
+    return Reference(path, force)
+
+
+def build_controller_config(params: Params) -> ControllerConfig:
+    """The controller settings, Routh-checked against the largest stated stiffness."""
+    gains = Gains(
+        params['gains.md'], params['gains.kv'], params['gains.kp'], params['gains.ki']
+    )
+    check_routh(gains, max(params['environment.stiffness_n_per_m']))
+    network = NetworkConfig(
+        hidden_units=params['network.hidden_units'],
+        learning_rate=params['network.learning_rate'],
+        momentum=params['network.momentum'],
+        init=params['network.init'],
+        init_scale=params['network.init_scale'],
+        seed=params['network.seed'],
+        input_scale=tuple(params['network.input_scale']),
+        output_limit=params['network.output_limit'],
+    )
+    model = ArmParameters(
+        tool_mass_kg=params['model.tool_mass_kg'],
+        include_rotor_inertia=params['model.include_rotor_inertia'],
+    )
+    return ControllerConfig(
+        kind=params['kind'],
+        gains=gains,
+        control_period_s=params['control_period_s'],
+        force_feedforward=params['force_feedforward'],
+        training_signal=params['training_signal'],
+        accel_filter_hz=params['accel_filter_hz'],
+        network=network,
+        model=model,
+    )
+
+
+def build_sensor_config(params: Params) -> FtSensorConfig:
+    """The force sensor settings from the ft_sensor node's parameters."""
+    return FtSensorConfig(
+        bias_n=tuple(params['bias_n']),
+        noise_std_n=params['noise_std_n'],
+        lowpass_hz=params['lowpass_hz'],
+        delay_samples=params['delay_samples'],
+        seed=params['seed'],
+        sample_period_s=params['control_period_s'],
+    )
+
+
+def build_metrics_config(params: Params) -> MetricsConfig:
+    """The scoring settings from the shared parameters."""
+    axis = np.asarray(params['metrics.free_axis'], dtype=float)
+    norm = float(np.linalg.norm(axis))
+    if norm < 1e-12:
+        raise ConfigurationError('metrics.free_axis must be a non-zero vector.')
+    return MetricsConfig(params['metrics.force_band_n'], params['metrics.settle_window_s'],
+                         axis / norm)
+
+
+def build_scenario(node_params: Mapping[str, Params]) -> Scenario:
+    """A validated scenario from every node's parameters ({node: {name: value}}).
+
+    Raises
+    ------
+    ConfigurationError, UnstableGainsError
+        With a sentence naming the offending parameter and value.
+    """
+    plant_p = node_params['plant']
+    te = plant_p['control_period_s']
+    h = plant_p['plant_step_s']
+    ratio = te / h
+    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+        raise ConfigurationError(
+            f'control_period_s ({te} s) must be a whole multiple of plant_step_s ({h} s).'
+        )
+    plant = build_plant_config(plant_p)
+    scenario = Scenario(
+        name=plant_p['scenario_name'],
+        duration_s=plant_p['duration_s'],
+        control_period_s=te,
+        plant=plant,
+        environment=build_environment(plant_p),
+        reference=build_reference(node_params['trajectory']),
+        controller=build_controller_config(node_params['controller']),
+        sensor=build_sensor_config(node_params['ft_sensor']),
+        initial_position_m=np.asarray(plant_p['initial_position_m'], dtype=float),
+        metrics=build_metrics_config(plant_p),
+    )
+    scenario.initial_joint_positions()  # refuses an unreachable start now, not mid-run
+    return scenario

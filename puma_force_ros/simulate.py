@@ -1,0 +1,137 @@
+"""Offline closed-loop simulation from the command line.
+
+    python -m puma_force_ros.simulate --scenario tilted_circle_robust --controller neural
+    python -m puma_force_ros.simulate --scenario wall_step --compare --plot docs/figures
+    python -m puma_force_ros.simulate --list
+
+Prints a metrics table (or JSON with ``--json``); bad names and files give one error line
+and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+import json
+import math
+from pathlib import Path
+import sys
+from typing import Any
+
+from puma_force_ros.core.scenario import build_scenario
+from puma_force_ros.core.simulator import SimulationResult, simulate
+from puma_force_ros.errors import PumaForceError
+from puma_force_ros.parameters import list_scenarios, scenario_parameters
+
+__all__ = ['format_metrics_table', 'main', 'run']
+
+METRIC_ROWS = (
+    ('force_rms_n', 'force error RMS, settled [N]', '{:.3f}'),
+    ('max_settling_s', 'worst settling time [s]', '{:.3f}'),
+    ('peak_force_n', 'peak contact force [N]', '{:.2f}'),
+    ('free_rms_m', 'free-direction error RMS [mm]', 'mm'),
+    ('free_max_m', 'free-direction error max [mm]', 'mm'),
+    ('v_rms_n', 'RMS of v [N]', '{:.3f}'),
+    ('saturations', 'torque saturations [ticks]', '{}'),
+)
+
+
+def _cell(value: Any, fmt: str) -> str:
+    if value is None:
+        return 'never'
+    if isinstance(value, float) and math.isnan(value):
+        return 'n/a'
+    if fmt == 'mm':
+        return f'{1000.0 * value:.3f}'
+    return fmt.format(value)
+
+
+def format_metrics_table(metrics: Sequence[dict[str, Any]]) -> str:
+    """A plain-text table with one column per run."""
+    headers = [f"{m['scenario']} / {m['controller']}" for m in metrics]
+    rows = [['metric', *headers]]
+    for key, label, fmt in METRIC_ROWS:
+        rows.append([label, *(_cell(m.get(key), fmt) for m in metrics)])
+    events = max(len(m['settling']) for m in metrics)
+    for i in range(events):
+        label = 'settling after t = {:.2f} s [s]'.format(metrics[0]['settling'][i]['event_s'])
+        rows.append([label, *(_cell(m['settling'][i]['settling_s'], '{:.3f}') for m in metrics)])
+    widths = [max(len(r[c]) for r in rows) for c in range(len(rows[0]))]
+    lines = ['  '.join(cell.ljust(w) for cell, w in zip(r, widths)).rstrip() for r in rows]
+    lines.insert(1, '  '.join('-' * w for w in widths))
+    return '\n'.join(lines)
+
+
+def run(scenario_name: str, controller: str | None, show_progress: bool) -> SimulationResult:
+    """Load and simulate one scenario, optionally with a progress bar on stderr."""
+    scenario = build_scenario(scenario_parameters(scenario_name))
+    if not show_progress:
+        return simulate(scenario, controller)
+    from tqdm import tqdm
+
+    kind = controller or scenario.controller.kind
+    with tqdm(total=scenario.ticks, desc=f'{scenario.name}/{kind}', unit='tick',
+              file=sys.stderr, leave=False) as bar:
+        def progress(k: int, n: int) -> None:
+            bar.update(k - bar.n)
+
+        return simulate(scenario, controller, progress)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog='python -m puma_force_ros.simulate',
+        description='Simulate the PUMA 560 force/position loop offline and print its metrics.',
+    )
+    p.add_argument('--scenario', default='tilted_circle_robust',
+                   help='scenario name (see --list) or path of a scenario .yaml file')
+    p.add_argument('--controller', choices=('classical', 'neural'), default=None,
+                   help="control law (default: the scenario's)")
+    p.add_argument('--compare', action='store_true', help='run classical and neural')
+    p.add_argument('--json', action='store_true', help='print the metrics as JSON')
+    p.add_argument('--plot', metavar='DIR', type=Path, default=None,
+                   help='write PNG figures of the run(s) to DIR')
+    p.add_argument('--mcap', metavar='FILE', type=Path, default=None,
+                   help='also write the run as an MCAP log (single run only)')
+    p.add_argument('--list', action='store_true', help='list the shipped scenarios')
+    p.add_argument('--no-progress', action='store_true', help='no progress bar')
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the process exit status."""
+    args = _parser().parse_args(argv)
+    if args.list:
+        for name in list_scenarios():
+            print(name)
+        return 0
+    kinds = ['classical', 'neural'] if args.compare else [args.controller]
+    show = not args.no_progress and sys.stderr.isatty()
+    try:
+        results = [run(args.scenario, kind, show) for kind in kinds]
+        if args.plot is not None:
+            from puma_force_ros.plots import plot_results
+
+            written = plot_results(results, args.plot)
+            for path in written:
+                print(f'wrote {path}', file=sys.stderr)
+        if args.mcap is not None:
+            if len(results) != 1:
+                raise PumaForceError('--mcap writes one run; drop --compare.')
+            from puma_force_ros.io.offline import write_simulation_mcap
+
+            write_simulation_mcap(results[0], args.mcap)
+            print(f'wrote {args.mcap}', file=sys.stderr)
+    except PumaForceError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 2
+    metrics = [r.metrics() for r in results]
+    if args.json:
+        print(json.dumps(metrics if args.compare else metrics[0], indent=2))
+    else:
+        print(format_metrics_table(metrics))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
