@@ -1,0 +1,666 @@
+"""Fast closed-form dynamics of the PUMA 560's first three joints, wrist locked.
+
+This is the plant and controller model of the control loop. Every term is closed-form scalar
+code on Python floats with constants lumped once in the constructor; the slow general
+reference `puma_force_ros.core.serial_chain` (built by `puma_force_ros.core.puma560`) is what
+the tests check it against.
+
+Conventions
+-----------
+* Data: Armstrong, Khatib & Burdick (1986) in modified DH form, `puma_force_ros.core.puma560`.
+* Base frame = frame 1 at q1 = 0: origin at the shoulder (d1 = 0), z up along joint axis 1.
+  Gravity ``gravity_m_per_s2`` acts along -z of the base.
+* Joint i turns about z of frame i (modified DH). At q = (0, 0, 0) the upper arm points along
+  +x (horizontal), the forearm points straight up (+z) and the shoulder offset
+  d2 + d3 = 0.1501 m is along +y: the wrist centre is at (a2 + a3, d2 + d3, d4) =
+  (0.4115, 0.1501, 0.4331) m. Negative q2 raises the upper arm; q = (0, -pi/2, pi/2) is
+  the upright "ready" pose.
+* Controlled point X = wrist centre = origin of frame 4 = (a3, -d4, 0) in frame 3.
+* The wrist (joints 4-6) is locked at 0: links 4, 5, 6 are rigid parts of link 3 and are
+  lumped into it exactly (parallel-axis theorem, tensors rotated to frame 3). A tool is a
+  point mass ``tool_mass_kg`` at X, lumped the same way.
+* Optional reflected rotor inertia G^2 Jm = (1.141, 4.754, 0.862) kg m^2 on the diagonal
+  of M (``include_rotor_inertia``); its gyroscopic coupling is neglected, as usual.
+* Joint friction ``tau_f = Fv qd + Fc sign(qd)`` [N m], with ``sign(0) = 0``.
+
+Equation of motion, all (3,) vectors in joint space or in the base frame::
+
+    tau = M(q) qdd + C(q, qd) qd + g(q) + tau_f(qd) + J(q)^T F_e
+
+    q, qd, qdd  joint angles [rad], rates [rad/s], accelerations [rad/s^2]
+    tau         motor torque at the joints [N m]
+    M           (3, 3) inertia matrix [kg m^2]
+    C           (3, 3) Coriolis/centrifugal matrix, Christoffel form (Mdot - 2 C skew)
+    g           gravity torque dV/dq [N m]
+    J           (3, 3) translational Jacobian of X, Xdot = J qd [m/rad]
+    F_e         force X exerts ON the environment, base frame [N]
+
+and the Cartesian form of the paper's eq. (8), ``F = D Xddot + H + F_e`` with
+``D = J^-T M J^-1`` and ``H = J^-T (C qd + g) - D Jdot J^-1 Xdot``.
+
+Closed form
+-----------
+Write a point of link 3 with coordinates (ex, ey, ez) in frame 3 as
+``X = Rz(q1) (rho, h, zeta)`` with ``h = d2 + d3 + ez`` constant and::
+
+    u = ex c23 - ey s23,   w = -(ex s23 + ey c23),
+    rho = a2 c2 + u,       zeta = -a2 s2 + w,
+
+(``s23 = sin(q2 + q3)`` ...), and likewise for link 2 with ``h = d2 + ez``, ``u, w`` in q2
+alone and no a2 term. Then ``d rho/dq2 = zeta``, ``d zeta/dq2 = -rho``, ``d rho/dq3 = w``,
+``d zeta/dq3 = -u``, and the angular velocity of link k in frame k is
+``(-s qd1, -c qd1, qd_B)`` with (s, c) = sin, cos of q2 (link 2) or q2 + q3 (link 3).
+M, dM/dq2, dM/dq3 and g follow in a few lines each (see `Puma3Arm._mcg`); C is the
+Christoffel matrix ``C = 1/2 (Mdot + A - A^T)`` with column j of A equal to
+``(dM/dq_j) qd``.
+
+Inverse kinematics
+------------------
+`Puma3Arm.ikine` returns the branch that contains q = 0: the wrist centre in front of the
+shoulder in the arm plane (rho > 0) and the elbow on the lower side of the shoulder-wrist
+line, i.e. ``q3`` in ``[beta - pi, beta]`` with ``beta = atan2(d4, a3) = 1.6176 rad``;
+q1 and q2 are wrapped to (-pi, pi]. The reach is: distance from joint axis 1 at least
+d2 + d3 = 0.1501 m, distance from the shoulder in the arm plane in
+[|a2 - L3|, a2 + L3] = [0.0018, 0.8654] m with ``L3 = hypot(a3, d4)``.
+
+Singularity
+-----------
+``det J = a2 L3 rho sin(psi)`` with ``psi = q3 - beta``: singular when rho = 0 (the wrist
+centre as close to joint axis 1 as the shoulder offset allows) and when the elbow is
+stretched (q3 = beta) or folded (q3 = beta - pi). `Puma3Arm.cartesian_terms` refuses
+poses where ``|det J| / (a2 L3 (a2 + L3)) < SINGULARITY_TOLERANCE = 1e-3`` (the measure is
+``rho / (a2 + L3) * |sin(psi)|`` in [0, 1]).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+import numbers
+
+import numpy as np
+
+from puma_force_ros.core import puma560
+from puma_force_ros.core.puma560 import A_M, D_M, REFLECTED_ROTOR_INERTIA_KG_M2
+
+__all__ = ['SINGULARITY_TOLERANCE', 'ArmParameters', 'Puma3Arm']
+
+#: Lower bound of the normalised |det J| accepted by `Puma3Arm.cartesian_terms` [-].
+SINGULARITY_TOLERANCE = 1e-3
+
+_F64 = np.dtype(np.float64)
+
+# Kinematic constants of the first three joints and of the wrist centre [m].
+_A2 = A_M[2]
+_A3 = A_M[3]
+_D4 = D_M[3]
+_D23 = D_M[1] + D_M[2]
+_L3 = math.hypot(_A3, _D4)
+_BETA = math.atan2(_D4, _A3)
+_REACH_MAX = _A2 + _L3
+_REACH_MIN = abs(_A2 - _L3)
+_DET_SCALE = _A2 * _L3 * (_A2 + _L3)
+
+
+def _vec3(x: np.ndarray, name: str) -> list[float]:
+    """Return the three entries of ``x`` as Python floats, checking the shape (3,)."""
+    if type(x) is np.ndarray and x.dtype == _F64 and x.shape == (3,):
+        return x.tolist()
+    a = np.asarray(x, dtype=float)
+    if a.shape != (3,):
+        raise ValueError(f'{name} must have shape (3,), got an array of shape {a.shape}.')
+    return a.tolist()
+
+
+def _sign(v: float) -> float:
+    """Return sign(v) as np.sign does for finite floats: -1.0, 0.0 or 1.0."""
+    return 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
+
+
+def _wrap(angle: float) -> float:
+    """Wrap an angle to (-pi, pi] [rad]."""
+    wrapped = math.atan2(math.sin(angle), math.cos(angle))
+    return math.pi if wrapped == -math.pi else wrapped
+
+
+@dataclass(frozen=True)
+class ArmParameters:
+    """Physical parameters of the wrist-locked 3-DOF arm.
+
+    Attributes
+    ----------
+    tool_mass_kg : float
+        Point mass of the tool at the wrist centre [kg], >= 0.
+    include_rotor_inertia : bool
+        Add the reflected rotor inertias G^2 Jm to the diagonal of M.
+    viscous_friction_n_m_s : tuple of 3 float
+        Viscous friction coefficients Fv per joint [N m s/rad], >= 0.
+    coulomb_friction_n_m : tuple of 3 float
+        Coulomb friction torques Fc per joint [N m], >= 0.
+    gravity_m_per_s2 : float
+        Gravitational acceleration along -z of the base [m/s^2], >= 0.
+
+    Raises
+    ------
+    ValueError
+        If a value is not finite, is negative, or a tuple does not have 3 entries.
+    """
+
+    tool_mass_kg: float = 2.0
+    include_rotor_inertia: bool = True
+    viscous_friction_n_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    coulomb_friction_n_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gravity_m_per_s2: float = 9.81
+
+    def __post_init__(self) -> None:
+        for name in ('tool_mass_kg', 'gravity_m_per_s2'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                raise ValueError(f'{name} must be a real number, got {value!r}.')
+            if not math.isfinite(value) or value < 0.0:
+                raise ValueError(f'{name} must be finite and >= 0, got {value!r}.')
+            object.__setattr__(self, name, float(value))
+        if not isinstance(self.include_rotor_inertia, (bool, np.bool_)):
+            raise ValueError('include_rotor_inertia must be a bool, got '
+                             f'{self.include_rotor_inertia!r}.')
+        object.__setattr__(self, 'include_rotor_inertia', bool(self.include_rotor_inertia))
+        for name in ('viscous_friction_n_m_s', 'coulomb_friction_n_m'):
+            value = getattr(self, name)
+            try:
+                entries = tuple(float(v) for v in value)
+            except (TypeError, ValueError):
+                raise ValueError(f'{name} must be a sequence of 3 numbers, got {value!r}.'
+                                 ) from None
+            if len(entries) != 3:
+                raise ValueError(f'{name} must have 3 entries (one per joint), got {value!r}.')
+            if not all(math.isfinite(v) and v >= 0.0 for v in entries):
+                raise ValueError(f'{name} must hold finite values >= 0, got {value!r}.')
+            object.__setattr__(self, name, entries)
+
+
+class Puma3Arm:
+    """Closed-form kinematics and dynamics of the wrist-locked PUMA 560 (joints 1-3).
+
+    Parameters
+    ----------
+    params : ArmParameters
+        Tool mass, rotor inertia switch, friction and gravity.
+
+    Notes
+    -----
+    All methods take (3,) arrays and return new arrays; see the module docstring for the
+    frames, the symbols and the units.
+    """
+
+    def __init__(self, params: ArmParameters = ArmParameters()) -> None:
+        self._params = params
+        chain = puma560.wrist_locked_chain(params.tool_mass_kg)
+        link1, link2, link3 = chain.links
+        rotor = REFLECTED_ROTOR_INERTIA_KG_M2 if params.include_rotor_inertia else (0.0,) * 3
+        g0 = params.gravity_m_per_s2
+
+        # Link 2 and the lumped link 3: mass, in-plane COM coordinates, lateral offset h.
+        self._m2 = m2 = link2.mass_kg
+        self._cx2, self._cy2 = float(link2.com_m[0]), float(link2.com_m[1])
+        self._h2 = h2 = D_M[1] + float(link2.com_m[2])
+        self._m3 = m3 = link3.mass_kg
+        self._ex, self._ey = ex, ey = float(link3.com_m[0]), float(link3.com_m[1])
+        self._h3 = h3 = _D23 + float(link3.com_m[2])
+        i2, i3 = link2.inertia_kg_m2, link3.inertia_kg_m2
+        self._i2 = (float(i2[0, 0]), float(i2[1, 1]), float(i2[0, 1]), float(i2[0, 2]),
+                    float(i2[1, 2]))
+        self._i3 = (float(i3[0, 0]), float(i3[1, 1]), float(i3[0, 1]), float(i3[0, 2]),
+                    float(i3[1, 2]))
+
+        # Constant parts of M.
+        m1c = link1.mass_kg * float(link1.com_m[0] ** 2 + link1.com_m[1] ** 2)
+        self._m11c = (float(link1.inertia_kg_m2[2, 2]) + m1c + rotor[0]
+                      + m2 * h2 * h2 + m3 * h3 * h3)
+        e2 = ex * ex + ey * ey
+        self._m22c = (float(i2[2, 2]) + m2 * (self._cx2 ** 2 + self._cy2 ** 2)
+                      + float(i3[2, 2]) + m3 * (_A2 * _A2 + e2) + rotor[1])
+        self._m23c = float(i3[2, 2]) + m3 * e2
+        self._m33c = float(i3[2, 2]) + m3 * e2 + rotor[2]
+        self._m3a2 = m3 * _A2
+        self._m3h3 = m3 * h3
+        self._m2h2 = m2 * h2
+
+        # Gravity and potential energy.
+        self._g0 = g0
+        self._g_m2, self._g_m3 = g0 * m2, g0 * m3
+        self._v1 = g0 * link1.mass_kg * float(link1.com_m[2])
+
+        self._fv = params.viscous_friction_n_m_s
+        self._fc = params.coulomb_friction_n_m
+
+    @property
+    def params(self) -> ArmParameters:
+        """The parameters the model was built with."""
+        return self._params
+
+    # ------------------------------------------------------------------ kinematics
+
+    @staticmethod
+    def _wrist(q1: float, q2: float, q3: float) -> tuple[float, ...]:
+        """Return (c1, s1, rho, zeta, u, w) of the wrist centre."""
+        s2, c2 = math.sin(q2), math.cos(q2)
+        s23, c23 = math.sin(q2 + q3), math.cos(q2 + q3)
+        u = _A3 * c23 + _D4 * s23
+        w = _D4 * c23 - _A3 * s23
+        return math.cos(q1), math.sin(q1), _A2 * c2 + u, w - _A2 * s2, u, w
+
+    def fkine(self, q: np.ndarray) -> np.ndarray:
+        """Return the wrist-centre position X (3,) in the base frame [m].
+
+        Parameters
+        ----------
+        q : np.ndarray
+            (3,) joint angles [rad].
+        """
+        q1, q2, q3 = _vec3(q, 'q')
+        c1, s1, rho, zeta, _, _ = self._wrist(q1, q2, q3)
+        return np.array((c1 * rho - s1 * _D23, s1 * rho + c1 * _D23, zeta))
+
+    @staticmethod
+    def _jac(c1: float, s1: float, rho: float, zeta: float, u: float,
+             w: float) -> list[list[float]]:
+        return [[-s1 * rho - c1 * _D23, c1 * zeta, c1 * w],
+                [c1 * rho - s1 * _D23, s1 * zeta, s1 * w],
+                [0.0, -rho, -u]]
+
+    def jacob0(self, q: np.ndarray) -> np.ndarray:
+        """Return the (3, 3) translational Jacobian J(q), Xdot = J qd [m/rad], base frame.
+
+        Parameters
+        ----------
+        q : np.ndarray
+            (3,) joint angles [rad].
+        """
+        q1, q2, q3 = _vec3(q, 'q')
+        return np.array(self._jac(*self._wrist(q1, q2, q3)))
+
+    def jdot_qd(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Return Jdot(q, qd) qd (3,) [m/s^2], the acceleration of X when qdd = 0.
+
+        Parameters
+        ----------
+        q : np.ndarray
+            (3,) joint angles [rad].
+        qd : np.ndarray
+            (3,) joint rates [rad/s].
+        """
+        q1, q2, q3 = _vec3(q, 'q')
+        qd1, qd2, qd3 = _vec3(qd, 'qd')
+        c1, s1, rho, zeta, u, w = self._wrist(q1, q2, q3)
+        qd23 = qd2 + qd3
+        rho_d = zeta * qd2 + w * qd3
+        zeta_d = -rho * qd2 - u * qd3
+        rho_dd = zeta_d * qd2 - u * qd23 * qd3
+        zeta_dd = -rho_d * qd2 - w * qd23 * qd3
+        ax = rho_dd - rho * qd1 * qd1
+        ay = 2.0 * rho_d * qd1 - _D23 * qd1 * qd1
+        return np.array((c1 * ax - s1 * ay, s1 * ax + c1 * ay, zeta_dd))
+
+    def ikine(self, x: np.ndarray) -> np.ndarray:
+        """Return the joint angles q (3,) [rad] that put the wrist centre at ``x``.
+
+        The branch is the one containing q = 0 (see the module docstring): rho > 0 and
+        q3 in [beta - pi, beta]; q1, q2 wrapped to (-pi, pi].
+
+        Parameters
+        ----------
+        x : np.ndarray
+            (3,) wrist-centre position in the base frame [m].
+
+        Raises
+        ------
+        ValueError
+            If ``x`` is out of reach.
+        """
+        px, py, pz = _vec3(x, 'x')
+        horizontal2 = px * px + py * py
+        point = f'({px:.6g}, {py:.6g}, {pz:.6g}) m'
+        if not all(math.isfinite(v) for v in (px, py, pz)):
+            raise ValueError(f'The wrist-centre target {point} is not finite.')
+        if horizontal2 < _D23 * _D23:
+            raise ValueError(
+                f'The wrist-centre target {point} is out of reach: its distance from joint '
+                f'axis 1 is {math.sqrt(horizontal2):.4f} m, less than the shoulder offset '
+                f'd2 + d3 = {_D23:.4f} m.')
+        rho = math.sqrt(horizontal2 - _D23 * _D23)
+        reach = math.hypot(rho, pz)
+        cos_psi = (reach * reach - _A2 * _A2 - _L3 * _L3) / (2.0 * _A2 * _L3)
+        if not -1.0 - 1e-12 <= cos_psi <= 1.0 + 1e-12:
+            raise ValueError(
+                f'The wrist-centre target {point} is out of reach: its distance from the '
+                f'shoulder in the arm plane is {reach:.4f} m, outside the reachable range '
+                f'[{_REACH_MIN:.4f}, {_REACH_MAX:.4f}] m.')
+        psi = -math.acos(min(1.0, max(-1.0, cos_psi)))
+        q1 = math.atan2(py, px) - math.atan2(_D23, rho)
+        q2 = math.atan2(-pz, rho) - math.atan2(_L3 * math.sin(psi), _A2 + _L3 * math.cos(psi))
+        q3 = _BETA + psi
+        return np.array((_wrap(q1), _wrap(q2), q3))
+
+    # ------------------------------------------------------------------ dynamics
+
+    def _mcg(self, q2: float, q3: float, qd1: float, qd2: float,
+             qd3: float) -> tuple[float, ...]:
+        """Return M (6 unique entries), C qd (3) and g2, g3 as floats (g1 = 0)."""
+        s2, c2 = math.sin(q2), math.cos(q2)
+        s3, c3 = math.sin(q3), math.cos(q3)
+        s23, c23 = math.sin(q2 + q3), math.cos(q2 + q3)
+        ex, ey = self._ex, self._ey
+        m2, m3 = self._m2, self._m3
+
+        # Link 2 COM in the arm plane, and its rotational terms K(q2), L(q2) and derivatives.
+        rho2 = self._cx2 * c2 - self._cy2 * s2
+        zeta2 = -(self._cx2 * s2 + self._cy2 * c2)
+        ixx, iyy, ixy, ixz, iyz = self._i2
+        k2 = ixx * s2 * s2 + 2.0 * ixy * s2 * c2 + iyy * c2 * c2
+        k2p = 2.0 * (ixx - iyy) * s2 * c2 + 2.0 * ixy * (c2 * c2 - s2 * s2)
+        l2 = -(ixz * s2 + iyz * c2)
+        l2p = iyz * s2 - ixz * c2
+
+        # Lumped link 3.
+        u = ex * c23 - ey * s23
+        w = -(ex * s23 + ey * c23)
+        rho3 = _A2 * c2 + u
+        zeta3 = w - _A2 * s2
+        ixx, iyy, ixy, ixz, iyz = self._i3
+        k3 = ixx * s23 * s23 + 2.0 * ixy * s23 * c23 + iyy * c23 * c23
+        k3p = 2.0 * (ixx - iyy) * s23 * c23 + 2.0 * ixy * (c23 * c23 - s23 * s23)
+        l3 = -(ixz * s23 + iyz * c23)
+        l3p = iyz * s23 - ixz * c23
+        cos_e = ex * c3 - ey * s3
+        sin_e = ex * s3 + ey * c3
+        m3h3 = self._m3h3
+
+        m11 = self._m11c + m2 * rho2 * rho2 + k2 + m3 * rho3 * rho3 + k3
+        m12 = -self._m2h2 * zeta2 + l2 - m3h3 * zeta3 + l3
+        m13 = -m3h3 * w + l3
+        m22 = self._m22c + 2.0 * self._m3a2 * cos_e
+        m23 = self._m23c + self._m3a2 * cos_e
+        m33 = self._m33c
+
+        # dM/dq2 has entries (d11, d12, d13) in row/column 1 only; dM/dq3 has
+        # (e11, p, p) in row/column 1, 2 qq at (2, 2) and qq at (2, 3).
+        p = m3h3 * u + l3p
+        d11 = 2.0 * (m2 * rho2 * zeta2 + m3 * rho3 * zeta3) + k2p + k3p
+        d12 = self._m2h2 * rho2 + l2p + m3h3 * rho3 + l3p
+        e11 = 2.0 * m3 * rho3 * w + k3p
+        qq = -self._m3a2 * sin_e
+
+        # C qd = Mdot qd - 1/2 (qd^T dM/dq_k qd)_k
+        md11 = qd2 * d11 + qd3 * e11
+        md12 = qd2 * d12 + qd3 * p
+        md13 = (qd2 + qd3) * p
+        md22 = 2.0 * qq * qd3
+        md23 = qq * qd3
+        q11 = qd1 * qd1
+        quad2 = d11 * q11 + 2.0 * qd1 * (d12 * qd2 + p * qd3)
+        quad3 = e11 * q11 + 2.0 * p * qd1 * (qd2 + qd3) + 2.0 * qq * qd2 * (qd2 + qd3)
+        cq1 = md11 * qd1 + md12 * qd2 + md13 * qd3
+        cq2 = md12 * qd1 + md22 * qd2 + md23 * qd3 - 0.5 * quad2
+        cq3 = md13 * qd1 + md23 * qd2 - 0.5 * quad3
+
+        g2 = -(self._g_m2 * rho2 + self._g_m3 * rho3)
+        g3 = -self._g_m3 * u
+        return m11, m12, m13, m22, m23, m33, cq1, cq2, cq3, g2, g3
+
+    def inertia(self, q: np.ndarray) -> np.ndarray:
+        """Return the (3, 3) symmetric positive definite inertia matrix M(q) [kg m^2].
+
+        Parameters
+        ----------
+        q : np.ndarray
+            (3,) joint angles [rad].
+        """
+        _, q2, q3 = _vec3(q, 'q')
+        m11, m12, m13, m22, m23, m33 = self._mcg(q2, q3, 0.0, 0.0, 0.0)[:6]
+        return np.array(((m11, m12, m13), (m12, m22, m23), (m13, m23, m33)))
+
+    def coriolis(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Return the (3, 3) Coriolis/centrifugal matrix C(q, qd) [kg m^2/s], Christoffel form.
+
+        ``C = 1/2 (Mdot + A - A^T)`` with column j of A equal to ``(dM/dq_j) qd``, so that
+        ``Mdot - 2 C`` is skew-symmetric and ``C qd`` is the velocity-product torque.
+
+        Parameters
+        ----------
+        q : np.ndarray
+            (3,) joint angles [rad].
+        qd : np.ndarray
+            (3,) joint rates [rad/s].
+        """
+        _, q2, q3 = _vec3(q, 'q')
+        qd1, qd2, qd3 = _vec3(qd, 'qd')
+        dm2, dm3 = self._inertia_derivatives(q2, q3)
+        qdv = np.array((qd1, qd2, qd3))
+        mdot = qd2 * dm2 + qd3 * dm3
+        a = np.zeros((3, 3))
+        a[:, 1] = dm2 @ qdv
+        a[:, 2] = dm3 @ qdv
+        return 0.5 * (mdot + a - a.T)
+
+    def _inertia_derivatives(self, q2: float, q3: float) -> tuple[np.ndarray, np.ndarray]:
+        """Return (dM/dq2, dM/dq3), each (3, 3) [kg m^2/rad]; M does not depend on q1.
+
+        The same closed-form pieces as in `_mcg`, kept as matrices for `coriolis`.
+        """
+        s2, c2 = math.sin(q2), math.cos(q2)
+        s3, c3 = math.sin(q3), math.cos(q3)
+        s23, c23 = math.sin(q2 + q3), math.cos(q2 + q3)
+        ex, ey = self._ex, self._ey
+        m2, m3 = self._m2, self._m3
+        rho2 = self._cx2 * c2 - self._cy2 * s2
+        zeta2 = -(self._cx2 * s2 + self._cy2 * c2)
+        ixx, iyy, ixy, ixz, iyz = self._i2
+        k2p = 2.0 * (ixx - iyy) * s2 * c2 + 2.0 * ixy * (c2 * c2 - s2 * s2)
+        l2p = iyz * s2 - ixz * c2
+        u = ex * c23 - ey * s23
+        w = -(ex * s23 + ey * c23)
+        rho3 = _A2 * c2 + u
+        zeta3 = w - _A2 * s2
+        ixx, iyy, ixy, ixz, iyz = self._i3
+        k3p = 2.0 * (ixx - iyy) * s23 * c23 + 2.0 * ixy * (c23 * c23 - s23 * s23)
+        l3p = iyz * s23 - ixz * c23
+        p = self._m3h3 * u + l3p
+        d11 = 2.0 * (m2 * rho2 * zeta2 + m3 * rho3 * zeta3) + k2p + k3p
+        d12 = self._m2h2 * rho2 + l2p + self._m3h3 * rho3 + l3p
+        e11 = 2.0 * m3 * rho3 * w + k3p
+        qq = -self._m3a2 * (ex * s3 + ey * c3)
+        dm2 = np.array(((d11, d12, p), (d12, 0.0, 0.0), (p, 0.0, 0.0)))
+        dm3 = np.array(((e11, p, p), (p, 2.0 * qq, qq), (p, qq, 0.0)))
+        return dm2, dm3
+
+    def coriolis_torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Return the velocity-product torque C(q, qd) qd (3,) [N m].
+
+        Parameters
+        ----------
+        q : np.ndarray
+            (3,) joint angles [rad].
+        qd : np.ndarray
+            (3,) joint rates [rad/s].
+        """
+        _, q2, q3 = _vec3(q, 'q')
+        qd1, qd2, qd3 = _vec3(qd, 'qd')
+        return np.array(self._mcg(q2, q3, qd1, qd2, qd3)[6:9])
+
+    def gravload(self, q: np.ndarray) -> np.ndarray:
+        """Return the gravity torque g(q) = dV/dq (3,) [N m], the torque that holds the arm.
+
+        Parameters
+        ----------
+        q : np.ndarray
+            (3,) joint angles [rad].
+        """
+        _, q2, q3 = _vec3(q, 'q')
+        g2, g3 = self._mcg(q2, q3, 0.0, 0.0, 0.0)[9:]
+        return np.array((0.0, g2, g3))
+
+    def friction(self, qd: np.ndarray) -> np.ndarray:
+        """Return the joint friction torque tau_f = Fv qd + Fc sign(qd) (3,) [N m].
+
+        Parameters
+        ----------
+        qd : np.ndarray
+            (3,) joint rates [rad/s].
+        """
+        qdv = np.asarray(qd, dtype=float)
+        if qdv.shape != (3,):
+            raise ValueError(f'qd must have shape (3,), got an array of shape {qdv.shape}.')
+        return np.asarray(self._fv) * qdv + np.asarray(self._fc) * np.sign(qdv)
+
+    def dynamics_terms(self, q: np.ndarray,
+                       qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Return ``(M, C qd, g)`` in one call: (3, 3) [kg m^2], (3,) [N m], (3,) [N m].
+
+        Parameters
+        ----------
+        q : np.ndarray
+            (3,) joint angles [rad].
+        qd : np.ndarray
+            (3,) joint rates [rad/s].
+        """
+        _, q2, q3 = _vec3(q, 'q')
+        qd1, qd2, qd3 = _vec3(qd, 'qd')
+        m11, m12, m13, m22, m23, m33, cq1, cq2, cq3, g2, g3 = self._mcg(q2, q3, qd1, qd2, qd3)
+        return (np.array(((m11, m12, m13), (m12, m22, m23), (m13, m23, m33))),
+                np.array((cq1, cq2, cq3)), np.array((0.0, g2, g3)))
+
+    def accel(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray,
+              f_ext: np.ndarray | None = None) -> np.ndarray:
+        """Return the joint accelerations qdd (3,) [rad/s^2] (forward dynamics).
+
+        Solves ``tau = M qdd + C qd + g + tau_f + J^T f_ext`` with a 3x3 Cholesky
+        factorisation on floats.
+
+        Parameters
+        ----------
+        q : np.ndarray
+            (3,) joint angles [rad].
+        qd : np.ndarray
+            (3,) joint rates [rad/s].
+        tau : np.ndarray
+            (3,) joint torques [N m].
+        f_ext : np.ndarray or None
+            (3,) force the wrist centre exerts ON the environment, base frame [N];
+            None means zero.
+        """
+        q1, q2, q3 = _vec3(q, 'q')
+        qd1, qd2, qd3 = _vec3(qd, 'qd')
+        t1, t2, t3 = _vec3(tau, 'tau')
+        m11, m12, m13, m22, m23, m33, cq1, cq2, cq3, g2, g3 = self._mcg(q2, q3, qd1, qd2, qd3)
+        fv, fc = self._fv, self._fc
+        b1 = t1 - cq1 - fv[0] * qd1 - fc[0] * _sign(qd1)
+        b2 = t2 - cq2 - g2 - fv[1] * qd2 - fc[1] * _sign(qd2)
+        b3 = t3 - cq3 - g3 - fv[2] * qd3 - fc[2] * _sign(qd3)
+        if f_ext is not None:
+            fx, fy, fz = _vec3(f_ext, 'f_ext')
+            c1, s1, rho, zeta, u, w = self._wrist(q1, q2, q3)
+            fl1 = c1 * fx + s1 * fy
+            fl2 = c1 * fy - s1 * fx
+            b1 -= rho * fl2 - _D23 * fl1
+            b2 -= zeta * fl1 - rho * fz
+            b3 -= w * fl1 - u * fz
+        # M = L L^T
+        l11 = math.sqrt(m11)
+        l21 = m12 / l11
+        l31 = m13 / l11
+        l22 = math.sqrt(m22 - l21 * l21)
+        l32 = (m23 - l31 * l21) / l22
+        l33 = math.sqrt(m33 - l31 * l31 - l32 * l32)
+        y1 = b1 / l11
+        y2 = (b2 - l21 * y1) / l22
+        y3 = (b3 - l31 * y1 - l32 * y2) / l33
+        x3 = y3 / l33
+        x2 = (y2 - l32 * x3) / l22
+        x1 = (y1 - l21 * x2 - l31 * x3) / l11
+        return np.array((x1, x2, x3))
+
+    def kinetic_energy(self, q: np.ndarray, qd: np.ndarray) -> float:
+        """Return the kinetic energy 1/2 qd^T M(q) qd [J] (rotors included when enabled).
+
+        Parameters
+        ----------
+        q : np.ndarray
+            (3,) joint angles [rad].
+        qd : np.ndarray
+            (3,) joint rates [rad/s].
+        """
+        _, q2, q3 = _vec3(q, 'q')
+        a, b, c = _vec3(qd, 'qd')
+        m11, m12, m13, m22, m23, m33 = self._mcg(q2, q3, 0.0, 0.0, 0.0)[:6]
+        return 0.5 * (m11 * a * a + m22 * b * b + m33 * c * c
+                      + 2.0 * (m12 * a * b + m13 * a * c + m23 * b * c))
+
+    def potential_energy(self, q: np.ndarray) -> float:
+        """Return the gravitational potential energy [J], zero at base height z = 0.
+
+        Parameters
+        ----------
+        q : np.ndarray
+            (3,) joint angles [rad].
+        """
+        _, q2, q3 = _vec3(q, 'q')
+        s2, c2 = math.sin(q2), math.cos(q2)
+        s23, c23 = math.sin(q2 + q3), math.cos(q2 + q3)
+        zeta2 = -(self._cx2 * s2 + self._cy2 * c2)
+        zeta3 = -(self._ex * s23 + self._ey * c23) - _A2 * s2
+        return self._v1 + self._g_m2 * zeta2 + self._g_m3 * zeta3
+
+    def cartesian_terms(
+        self, q: np.ndarray, qd: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Return the Cartesian model terms of eq. (8) at (q, qd).
+
+        Parameters
+        ----------
+        q : np.ndarray
+            (3,) joint angles [rad].
+        qd : np.ndarray
+            (3,) joint rates [rad/s].
+
+        Returns
+        -------
+        X : np.ndarray
+            (3,) wrist-centre position [m].
+        Xdot : np.ndarray
+            (3,) wrist-centre velocity J qd [m/s].
+        J : np.ndarray
+            (3, 3) Jacobian [m/rad].
+        D : np.ndarray
+            (3, 3) Cartesian inertia J^-T M J^-1 [kg].
+        H : np.ndarray
+            (3,) J^-T (C qd + g) - D Jdot J^-1 Xdot [N].
+
+        Raises
+        ------
+        ValueError
+            If the normalised |det J| is below `SINGULARITY_TOLERANCE`.
+        """
+        q_ = _vec3(q, 'q')
+        qd_ = _vec3(qd, 'qd')
+        qv, qdv = np.array(q_), np.array(qd_)
+        c1, s1, rho, zeta, u, w = self._wrist(*q_)
+        jl = self._jac(c1, s1, rho, zeta, u, w)
+        # J = Rz(q1) B with det B = rho (zeta u - w rho), so det J is that too.
+        det = rho * (zeta * u - w * rho)
+        measure = abs(det) / _DET_SCALE
+        if measure < SINGULARITY_TOLERANCE:
+            raise ValueError(
+                f'The pose q = ({q_[0]:.6g}, {q_[1]:.6g}, {q_[2]:.6g}) rad is too close to a '
+                f'singularity for the Cartesian model: normalised |det J| = {measure:.3g} '
+                f'< {SINGULARITY_TOLERANCE:g}.')
+        jac = np.array(jl)
+        (a, b, c), (d, e, f), (g, h, i) = jl
+        # Adjugate / det; the transpose of J^-1 is what is needed below.
+        jinv_t = np.array(((e * i - f * h, f * g - d * i, d * h - e * g),
+                           (c * h - b * i, a * i - c * g, b * g - a * h),
+                           (b * f - c * e, c * d - a * f, a * e - b * d))) / det
+        m_mat, cqd, g_vec = self.dynamics_terms(qv, qdv)
+        d_mat = jinv_t @ m_mat @ jinv_t.T
+        h_vec = jinv_t @ (cqd + g_vec) - d_mat @ self.jdot_qd(qv, qdv)
+        x = np.array((c1 * rho - s1 * _D23, s1 * rho + c1 * _D23, zeta))
+        return x, jac @ qdv, jac, d_mat, h_vec
