@@ -1,0 +1,341 @@
+"""Tests of the fast 3-DOF PUMA model against hand values, properties and the slow reference."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from puma_force_ros.core import puma560
+from puma_force_ros.core.model import SINGULARITY_TOLERANCE, ArmParameters, Puma3Arm
+from puma_force_ros.core.serial_chain import SerialChain
+
+_BETA = math.atan2(puma560.D_M[3], puma560.A_M[3])
+_SEEDS = [0, 1, 2, 3, 4]
+_TASK_POINTS = [
+    (0.45, 0.04, 0.45),
+    (0.53, 0.3, 0.1),
+    (0.318, 0.3, -0.1),
+    (0.175, 0.3, 0.2),
+    (0.175, 0.3, 0.5),
+]
+
+
+def _state(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """A random pose [rad] and joint rate [rad/s]."""
+    rng = np.random.default_rng(seed)
+    return rng.uniform(-math.pi, math.pi, 3), rng.uniform(-2.0, 2.0, 3)
+
+
+def _arm(tool_mass_kg: float = 2.0, rotor: bool = True, friction: bool = False) -> Puma3Arm:
+    fv, fc = ((0.8, 0.8, 0.8), (0.5, 0.5, 0.5)) if friction else ((0.0,) * 3, (0.0,) * 3)
+    return Puma3Arm(ArmParameters(tool_mass_kg=tool_mass_kg, include_rotor_inertia=rotor,
+                                  viscous_friction_n_m_s=fv, coulomb_friction_n_m=fc))
+
+
+# ----------------------------------------------------------------------------- data
+
+
+def test_reflected_rotor_inertia_matches_the_notes() -> None:
+    np.testing.assert_allclose(puma560.REFLECTED_ROTOR_INERTIA_KG_M2[:3],
+                               (1.141, 4.754, 0.862), atol=1e-3)
+
+
+def test_zero_pose_wrist_centre() -> None:
+    # (a2 + a3, d2 + d3, d4) = (0.4318 - 0.0203, 0.2435 - 0.0934, 0.4331)
+    np.testing.assert_allclose(_arm().fkine(np.zeros(3)), (0.4115, 0.1501, 0.4331),
+                               rtol=0, atol=1e-15)
+
+
+# ----------------------------------------------------------------------------- properties
+
+
+@pytest.mark.parametrize('seed', _SEEDS)
+@pytest.mark.parametrize('rotor', [False, True])
+def test_inertia_symmetric_positive_definite(seed: int, rotor: bool) -> None:
+    q, _ = _state(seed)
+    m_mat = _arm(rotor=rotor).inertia(q)
+    np.testing.assert_allclose(m_mat, m_mat.T, rtol=0, atol=0)
+    assert np.linalg.eigvalsh(m_mat).min() > 1e-3
+
+
+@pytest.mark.parametrize('seed', _SEEDS)
+def test_mdot_minus_2c_is_skew(seed: int) -> None:
+    arm = _arm()
+    q, qd = _state(seed)
+    h = 1e-6
+    mdot = (arm.inertia(q + h * qd) - arm.inertia(q - h * qd)) / (2 * h)
+    n_mat = mdot - 2.0 * arm.coriolis(q, qd)
+    np.testing.assert_allclose(n_mat, -n_mat.T, rtol=0, atol=1e-7)
+    # and the C matrix is consistent with the velocity-product torque
+    np.testing.assert_allclose(arm.coriolis(q, qd) @ qd, arm.coriolis_torque(q, qd),
+                               rtol=1e-12, atol=1e-12)
+
+
+def _rk4(arm: Puma3Arm, q: np.ndarray, qd: np.ndarray, dt: float,
+         steps: int) -> tuple[np.ndarray, np.ndarray]:
+    tau = np.zeros(3)
+
+    def f(x: np.ndarray) -> np.ndarray:
+        return np.concatenate((x[3:], arm.accel(x[:3], x[3:], tau)))
+
+    x = np.concatenate((q, qd))
+    for _ in range(steps):
+        k1 = f(x)
+        k2 = f(x + 0.5 * dt * k1)
+        k3 = f(x + 0.5 * dt * k2)
+        k4 = f(x + dt * k3)
+        x = x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return x[:3], x[3:]
+
+
+@pytest.mark.parametrize('tool_mass_kg, rotor', [(0.0, False), (2.0, True), (10.0, False)])
+def test_energy_conserved_in_free_motion(tool_mass_kg: float, rotor: bool) -> None:
+    arm = _arm(tool_mass_kg, rotor)
+    q0 = np.array([0.3, -1.2, 0.8])
+    qd0 = np.array([1.0, -1.5, 2.0])
+
+    def energy(q: np.ndarray, qd: np.ndarray) -> float:
+        return arm.kinetic_energy(q, qd) + arm.potential_energy(q)
+
+    e0 = energy(q0, qd0)
+    assert abs(e0) > 1.0  # so that the relative drift below is meaningful
+    q, qd = _rk4(arm, q0, qd0, dt=5e-4, steps=4000)  # 2 s
+    assert np.abs(q - q0).max() > 0.1  # it did move
+    assert abs(energy(q, qd) - e0) / abs(e0) < 1e-6
+
+
+@pytest.mark.parametrize('seed', _SEEDS)
+def test_jacobian_and_jdot_against_finite_differences(seed: int) -> None:
+    arm = _arm()
+    q, qd = _state(seed)
+    h = 1e-6
+    jac_fd = np.column_stack([(arm.fkine(q + h * e) - arm.fkine(q - h * e)) / (2 * h)
+                              for e in np.eye(3)])
+    np.testing.assert_allclose(arm.jacob0(q), jac_fd, rtol=0, atol=1e-8)
+    jdot_fd = (arm.jacob0(q + h * qd) - arm.jacob0(q - h * qd)) / (2 * h)
+    np.testing.assert_allclose(arm.jdot_qd(q, qd), jdot_fd @ qd, rtol=0, atol=1e-7)
+
+
+# ----------------------------------------------------------------------------- reference
+
+
+@pytest.mark.parametrize('seed', _SEEDS)
+@pytest.mark.parametrize('tool_mass_kg', [0.0, 2.0, 10.0])
+@pytest.mark.parametrize('rotor', [False, True])
+def test_fast_model_equals_serial_chain_references(seed: int, tool_mass_kg: float,
+                                                   rotor: bool) -> None:
+    arm = _arm(tool_mass_kg, rotor)
+    q, qd = _state(seed)
+    q6, qd6 = np.r_[q, 0.0, 0.0, 0.0], np.r_[qd, 0.0, 0.0, 0.0]
+    chain3 = puma560.wrist_locked_chain(tool_mass_kg)
+    chain6 = puma560.six_link_chain(tool_mass_kg)
+    wrist3 = puma560.wrist_centre_in_frame3()
+    refs = [
+        ('3-link lumped', chain3.point(q, wrist3, 3), chain3.inertia(q, rotor),
+         chain3.coriolis(q, qd), chain3.gravload(q), chain3.potential_energy(q)),
+        ('6-link, wrist at 0', chain6.point(q6, np.zeros(3), 4),
+         chain6.inertia(q6, rotor)[:3, :3], chain6.coriolis(q6, qd6)[:3, :3],
+         chain6.gravload(q6)[:3], chain6.potential_energy(q6)),
+    ]
+    for name, x, m_mat, c_mat, g, v in refs:
+        np.testing.assert_allclose(arm.fkine(q), x, rtol=1e-9, atol=1e-12, err_msg=name)
+        np.testing.assert_allclose(arm.inertia(q), m_mat, rtol=1e-9, atol=1e-12, err_msg=name)
+        np.testing.assert_allclose(arm.coriolis(q, qd), c_mat, rtol=1e-9, atol=1e-12,
+                                   err_msg=name)
+        np.testing.assert_allclose(arm.gravload(q), g, rtol=1e-9, atol=1e-12, err_msg=name)
+        assert arm.potential_energy(q) == pytest.approx(v, rel=1e-9, abs=1e-12), name
+    np.testing.assert_allclose(arm.jacob0(q), chain6.point_jacobian(q6, np.zeros(3), 4)[:, :3],
+                               rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize('seed', _SEEDS)
+def test_serial_chain_derivatives_against_finite_differences(seed: int) -> None:
+    # The reference's analytic dM/dq, checked by central differences of M (step 1e-6 rad).
+    chain: SerialChain = puma560.six_link_chain(2.0)
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-math.pi, math.pi, 6)
+    h = 1e-6
+    dm_fd = np.array([(chain.inertia(q + h * e) - chain.inertia(q - h * e)) / (2 * h)
+                      for e in np.eye(6)])
+    np.testing.assert_allclose(chain.inertia_derivatives(q), dm_fd, rtol=0, atol=1e-8)
+    g_fd = np.array([(chain.potential_energy(q + h * e) - chain.potential_energy(q - h * e))
+                     / (2 * h) for e in np.eye(6)])
+    np.testing.assert_allclose(chain.gravload(q), g_fd, rtol=0, atol=1e-7)
+
+
+# ----------------------------------------------------------------------------- hand values
+
+
+def test_gravity_torque_by_hand() -> None:
+    # q = (0, 0, 0): upper arm along +x, forearm up; only the horizontal lever arms count.
+    # Link 2:  m2 * x_com = 17.4 * 0.068                               = 1.1832 kg m
+    # Link 3 (own COM at x = 0 in frame 3, elbow at a2 = 0.4318 from the shoulder):
+    #          4.8 * 0.4318                                            = 2.07264 kg m
+    # Links 4-6 at the wrist, x = a2 + a3 = 0.4115:
+    #          (0.82 + 0.34 + 0.09) * 0.4115                          = 0.514375 kg m
+    # Tool 2 kg at the wrist centre: 2 * 0.4115                        = 0.823 kg m
+    # g2 = -9.81 * (1.1832 + 2.07264 + 0.514375 + 0.823) = -9.81 * 4.593215 = -45.05944 N m
+    # Joint 3 sees only the forearm side, lever arms measured from the elbow:
+    # links 4-6 and the tool at a3 = -0.0203:  g3 = -9.81 * (1.25 + 2) * (-0.0203)
+    #                                             = +0.64721 N m (link 3's own COM is on the
+    # elbow's vertical, x = 0). Joint 1 turns about the vertical: g1 = 0.
+    arm = _arm(tool_mass_kg=2.0)
+    np.testing.assert_allclose(arm.gravload(np.zeros(3)),
+                               (0.0, -9.81 * 4.593215, 9.81 * 3.25 * 0.0203),
+                               rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(arm.gravload(np.zeros(3)), (0.0, -45.05944, 0.64721),
+                               rtol=0, atol=1e-5)
+
+
+def test_gravity_torque_ready_pose_by_hand() -> None:
+    # q = (0, -pi/2, pi/2): upper arm and forearm both vertical ("ready"); only the COM
+    # offsets across the vertical are lever arms (no tool):
+    # link 2's y_com = 0.006 lies horizontal:        17.4 * 0.006      = 0.1044 kg m,
+    # links 4-6 at x3 = a3 = -0.0203, x3 horizontal: 1.25 * (-0.0203) = -0.025375 kg m;
+    # link 3's own COM (x3 = 0) is on the vertical.
+    # g2 = -9.81 * (0.1044 - 0.025375) = -0.77524 N m;  g3 = +9.81 * 0.025375 = 0.24893 N m.
+    arm = _arm(tool_mass_kg=0.0)
+    np.testing.assert_allclose(arm.gravload(np.array([0.0, -math.pi / 2, math.pi / 2])),
+                               (0.0, -9.81 * 0.079025, 9.81 * 0.025375),
+                               rtol=1e-12, atol=1e-12)
+
+
+# ----------------------------------------------------------------------------- inverse kinematics
+
+
+def _branch_pose(seed: int) -> np.ndarray:
+    """A random pose on the chosen branch, away from its boundaries."""
+    rng = np.random.default_rng(100 + seed)
+    arm = _arm()
+    while True:
+        q = np.array([rng.uniform(-3.0, 3.0), rng.uniform(-3.0, 3.0),
+                      rng.uniform(_BETA - math.pi + 0.05, _BETA - 0.05)])
+        x = arm.fkine(q)
+        rho = math.cos(q[0]) * x[0] + math.sin(q[0]) * x[1]
+        if rho > 0.02:
+            return q
+
+
+@pytest.mark.parametrize('seed', _SEEDS)
+def test_ikine_inverts_fkine_on_the_branch(seed: int) -> None:
+    arm = _arm()
+    q = _branch_pose(seed)
+    np.testing.assert_allclose(arm.ikine(arm.fkine(q)), q, rtol=0, atol=1e-9)
+
+
+def test_ikine_of_zero_pose_is_zero() -> None:
+    arm = _arm()
+    np.testing.assert_allclose(arm.ikine(arm.fkine(np.zeros(3))), np.zeros(3), atol=1e-12)
+
+
+@pytest.mark.parametrize('x', _TASK_POINTS)
+def test_ikine_reaches_the_task_points(x: tuple[float, float, float]) -> None:
+    arm = _arm()
+    q = arm.ikine(np.array(x))
+    np.testing.assert_allclose(arm.fkine(q), x, rtol=0, atol=1e-12)
+    assert _BETA - math.pi < q[2] < _BETA
+    # and they are well clear of the singularities the Cartesian model refuses
+    arm.cartesian_terms(q, np.zeros(3))
+
+
+@pytest.mark.parametrize('x, match', [
+    ((2.0, 0.0, 0.0), r'\(2, 0, 0\) m is out of reach.*\[0\.0018, 0\.8654\] m'),
+    ((0.05, 0.05, 0.3), r'less than the shoulder offset d2 \+ d3 = 0\.1501 m'),
+    ((0.4, float('nan'), 0.0), 'not finite'),
+])
+def test_ikine_rejects_unreachable_points(x: tuple[float, float, float], match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        _arm().ikine(np.array(x))
+
+
+# ----------------------------------------------------------------------------- forward dynamics
+
+
+@pytest.mark.parametrize('seed', _SEEDS)
+@pytest.mark.parametrize('with_force', [False, True])
+def test_accel_inverts_inverse_dynamics(seed: int, with_force: bool) -> None:
+    arm = _arm(tool_mass_kg=10.0, friction=True)
+    rng = np.random.default_rng(200 + seed)
+    q = rng.uniform(-math.pi, math.pi, 3)
+    qd = rng.uniform(-2.0, 2.0, 3)
+    qd[seed % 3] = 0.0  # exercise sign(0) = 0
+    tau = rng.uniform(-50.0, 50.0, 3)
+    f_ext = rng.uniform(-30.0, 30.0, 3) if with_force else None
+    qdd = arm.accel(q, qd, tau, f_ext)
+    m_mat, cqd, g = arm.dynamics_terms(q, qd)
+    rhs = m_mat @ qdd + cqd + g + arm.friction(qd)
+    if f_ext is not None:
+        rhs += arm.jacob0(q).T @ f_ext
+    np.testing.assert_allclose(rhs, tau, rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(m_mat, arm.inertia(q), rtol=0, atol=0)
+    np.testing.assert_allclose(cqd, arm.coriolis_torque(q, qd), rtol=0, atol=0)
+    np.testing.assert_allclose(g, arm.gravload(q), rtol=0, atol=0)
+
+
+def test_friction_law() -> None:
+    arm = _arm(friction=True)
+    np.testing.assert_allclose(arm.friction(np.array([2.0, 0.0, -1.0])),
+                               (0.8 * 2.0 + 0.5, 0.0, -0.8 - 0.5), rtol=1e-15)
+
+
+def test_accel_rejects_wrong_shapes() -> None:
+    with pytest.raises(ValueError, match=r'tau must have shape \(3,\)'):
+        _arm().accel(np.zeros(3), np.zeros(3), np.zeros(4))
+
+
+# ----------------------------------------------------------------------------- Cartesian model
+
+
+@pytest.mark.parametrize('seed', _SEEDS)
+def test_cartesian_terms_match_their_definition(seed: int) -> None:
+    arm = _arm()
+    q, qd = _branch_pose(seed), _state(seed)[1]
+    x, xd, jac, d_mat, h_vec = arm.cartesian_terms(q, qd)
+    jinv = np.linalg.inv(arm.jacob0(q))
+    m_mat, cqd, g = arm.dynamics_terms(q, qd)
+    d_ref = jinv.T @ m_mat @ jinv
+    np.testing.assert_allclose(x, arm.fkine(q), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(xd, arm.jacob0(q) @ qd, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(jac, arm.jacob0(q), rtol=0, atol=0)
+    np.testing.assert_allclose(d_mat, d_ref, rtol=1e-8, atol=1e-8)
+    h_ref = jinv.T @ (cqd + g) - d_ref @ arm.jdot_qd(q, qd) @ np.eye(3)
+    np.testing.assert_allclose(h_vec, h_ref, rtol=1e-8, atol=1e-8)
+    # eq. (8) reproduces the joint dynamics: J^T (D Xddot + H) = M qdd + C qd + g
+    qdd = np.array([0.3, -0.2, 0.5])
+    xdd = arm.jacob0(q) @ qdd + arm.jdot_qd(q, qd)
+    np.testing.assert_allclose(jac.T @ (d_mat @ xdd + h_vec), m_mat @ qdd + cqd + g,
+                               rtol=1e-8, atol=1e-8)
+
+
+def test_cartesian_terms_refuse_a_singular_pose() -> None:
+    # q3 = beta: forearm in line with the upper arm (arm stretched)
+    with pytest.raises(ValueError, match=f'< {SINGULARITY_TOLERANCE:g}'):
+        _arm().cartesian_terms(np.array([0.0, -0.5, _BETA]), np.zeros(3))
+
+
+# ----------------------------------------------------------------------------- parameters
+
+
+@pytest.mark.parametrize('kwargs, field', [
+    ({'tool_mass_kg': -1.0}, 'tool_mass_kg'),
+    ({'tool_mass_kg': float('nan')}, 'tool_mass_kg'),
+    ({'tool_mass_kg': 'heavy'}, 'tool_mass_kg'),
+    ({'gravity_m_per_s2': float('inf')}, 'gravity_m_per_s2'),
+    ({'include_rotor_inertia': 'yes'}, 'include_rotor_inertia'),
+    ({'viscous_friction_n_m_s': (0.8, 0.8)}, 'viscous_friction_n_m_s'),
+    ({'viscous_friction_n_m_s': (0.8, -0.1, 0.8)}, 'viscous_friction_n_m_s'),
+    ({'coulomb_friction_n_m': (0.5, 0.5, float('nan'))}, 'coulomb_friction_n_m'),
+    ({'coulomb_friction_n_m': 0.5}, 'coulomb_friction_n_m'),
+])
+def test_arm_parameters_reject_bad_values(kwargs: dict, field: str) -> None:
+    with pytest.raises(ValueError, match=field):
+        ArmParameters(**kwargs)
+
+
+def test_arm_parameters_normalise_sequences() -> None:
+    params = ArmParameters(viscous_friction_n_m_s=[0.8, 0.8, 0.8], tool_mass_kg=10)
+    assert params.viscous_friction_n_m_s == (0.8, 0.8, 0.8)
+    assert isinstance(params.tool_mass_kg, float)
+    assert Puma3Arm(params).params is params
