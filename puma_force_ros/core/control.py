@@ -12,6 +12,7 @@ Symbols (base frame; gains are scalars times the identity):
     F            (3,) D^ M_d^-1 (U + phi) + H^ (+ F_e if fed forward)  [N]   (eqs. 9, 31)
     tau          (3,) J^T F [N m], computed as M^ J^-1 (M_d^-1 (U + phi) - Jdot qd)
                  + C^ qd + g^ (+ J^T F_e), the same quantity without forming J^-T
+                 (``Puma3Arm.task_torque``)
     v            (3,) training signal [N]:
                  'consistent': M_d Eddot_p + K_v Edot_p + K_p (X_c - X)
                  'printed':    M_d Eddot_p + K_v Edot_p + K_p (X_d - X)   (eqs. 32, 34)
@@ -289,11 +290,7 @@ class ForcePositionController:
         cfg, g = self._config, self._config.gains
         te = cfg.control_period_s
         arm = self._arm
-        x = arm.fkine(q)
-        jac = arm.jacob0(q)
-        xd = jac @ qd
-        jdqd = arm.jdot_qd(q, qd)
-        m, cqd, grav = arm.dynamics_terms(q, qd)
+        x, xd = arm.task_state(q, qd)
 
         force_error = ref.f_d - f_e
         self._dx = self._dx + (g.ki * te) * force_error
@@ -317,9 +314,6 @@ class ForcePositionController:
             phi = np.zeros(3)
             weight_norms = np.zeros(3)
 
-        a_cmd = (u + phi) / g.md - jdqd
-        tau = m @ np.linalg.solve(jac, a_cmd) + cqd + grav
-        if cfg.feedforward:
-            tau = tau + jac.T @ f_e
+        tau = arm.task_torque(q, qd, (u + phi) / g.md, f_e if cfg.feedforward else None)
         return ControllerOutput(tau, x, xd, x_c, self._dx.copy(), force_error, v, phi,
                                 weight_norms)

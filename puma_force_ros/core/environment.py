@@ -80,6 +80,11 @@ class Surface:
         """Signed penetration depth [m] and unit inward normal (3,) at the point ``x`` [m]."""
         raise NotImplementedError
 
+    def penetration_floats(self, x: float, y: float, z: float) -> tuple[float, ...]:
+        """``penetration`` on plain floats: (depth [m], n_x, n_y, n_z)."""
+        depth, n = self.penetration(np.array((x, y, z)))
+        return depth, float(n[0]), float(n[1]), float(n[2])
+
     def normal_at(self, x: np.ndarray) -> np.ndarray:
         """Unit inward normal (3,) of the surface near ``x`` [m]."""
         return self.penetration(x)[1]
@@ -112,13 +117,16 @@ class Plane(Surface):
             raise ConfigurationError('plane normal must be a non-zero vector, got (0, 0, 0).')
         object.__setattr__(self, 'point_m', point)
         object.__setattr__(self, 'normal', normal / norm)
+        object.__setattr__(self, '_n', tuple(float(c) for c in normal / norm))
+        object.__setattr__(self, '_p', tuple(float(c) for c in point))
 
     def penetration(self, x: np.ndarray) -> tuple[float, np.ndarray]:
-        n = self.normal
-        d = (x[0] - self.point_m[0]) * n[0] + (x[1] - self.point_m[1]) * n[1] + (
-            x[2] - self.point_m[2]
-        ) * n[2]
-        return float(d), n
+        return self.penetration_floats(float(x[0]), float(x[1]), float(x[2]))[0], self.normal
+
+    def penetration_floats(self, x: float, y: float, z: float) -> tuple[float, ...]:
+        nx, ny, nz = self._n
+        px, py, pz = self._p
+        return (x - px) * nx + (y - py) * ny + (z - pz) * nz, nx, ny, nz
 
     def shifted(self, offset_m: np.ndarray) -> Plane:
         return Plane(self.point_m + _vector3(offset_m, 'surface offset_m'), self.normal)
@@ -172,10 +180,16 @@ class SineSurface(Surface):
         return self.amplitude_m * k * math.cos(phase), -self.amplitude_m * k * k * math.sin(phase)
 
     def penetration(self, x: np.ndarray) -> tuple[float, np.ndarray]:
-        slope, _ = self.surface_x_derivatives(float(x[2]))
-        s = float(x[0]) - self.surface_x(float(x[2]))
-        norm = math.sqrt(1.0 + slope * slope)
-        return s / norm, np.array([1.0 / norm, 0.0, -slope / norm])
+        depth, nx, ny, nz = self.penetration_floats(float(x[0]), float(x[1]), float(x[2]))
+        return depth, np.array((nx, ny, nz))
+
+    def penetration_floats(self, x: float, y: float, z: float) -> tuple[float, ...]:
+        k = 2.0 * math.pi / self.period_m
+        phase = k * (z - self.z_es_m)
+        slope = self.amplitude_m * k * math.cos(phase)
+        s = x - self.x_es_m - self.amplitude_m * math.sin(phase)
+        inv = 1.0 / math.sqrt(1.0 + slope * slope)
+        return s * inv, inv, 0.0, -slope * inv
 
     def shifted(self, offset_m: np.ndarray) -> SineSurface:
         off = _vector3(offset_m, 'surface offset_m')
@@ -272,6 +286,14 @@ class ContactEnvironment:
         else:
             force = np.zeros(3)
         return Contact(force, n, depth, ke)
+
+    def force_floats(self, t: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+        """``force`` on plain floats, for the integrator's inner loop: F_e components [N]."""
+        depth, nx, ny, nz = self.surface.penetration_floats(x, y, z)
+        if depth <= 0.0:
+            return 0.0, 0.0, 0.0
+        f = self.stiffness.at(t) * depth
+        return f * nx, f * ny, f * nz
 
     def force(self, t: float, x: np.ndarray) -> np.ndarray:
         """F_e (3,) [N] at time ``t`` [s] for position ``x`` (3,) [m]."""

@@ -551,13 +551,99 @@ class Puma3Arm:
         q1, q2, q3 = _vec3(q, 'q')
         qd1, qd2, qd3 = _vec3(qd, 'qd')
         t1, t2, t3 = _vec3(tau, 'tau')
+        fx, fy, fz = (0.0, 0.0, 0.0) if f_ext is None else _vec3(f_ext, 'f_ext')
+        return np.array(self.accel_floats(q1, q2, q3, qd1, qd2, qd3, t1, t2, t3, fx, fy, fz))
+
+    def task_state(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return X (3,) [m] and Xdot = J qd (3,) [m/s] of the wrist centre in one call.
+
+        Parameters
+        ----------
+        q : np.ndarray
+            (3,) joint angles [rad].
+        qd : np.ndarray
+            (3,) joint rates [rad/s].
+        """
+        q1, q2, q3 = _vec3(q, 'q')
+        qd1, qd2, qd3 = _vec3(qd, 'qd')
+        c1, s1, rho, zeta, u, w = self._wrist(q1, q2, q3)
+        # J = Rz(q1) B, B = [[-d23, zeta, w], [rho, 0, 0], [0, -rho, -u]]
+        b1 = -_D23 * qd1 + zeta * qd2 + w * qd3
+        b2 = rho * qd1
+        return (np.array((c1 * rho - s1 * _D23, s1 * rho + c1 * _D23, zeta)),
+                np.array((c1 * b1 - s1 * b2, s1 * b1 + c1 * b2, -rho * qd2 - u * qd3)))
+
+    def task_torque(self, q: np.ndarray, qd: np.ndarray, xdd: np.ndarray,
+                    f_ff: np.ndarray | None = None) -> np.ndarray:
+        """Return the torque (3,) [N m] giving the wrist centre the acceleration ``xdd``.
+
+        ``tau = M J^-1 (xdd - Jdot qd) + C qd + g + J^T f_ff``: the model's friction-free
+        inverse dynamics in task space (eqs. 8-9, 31 without forming D, H or J^-T).
+
+        Parameters
+        ----------
+        q : np.ndarray
+            (3,) joint angles [rad].
+        qd : np.ndarray
+            (3,) joint rates [rad/s].
+        xdd : np.ndarray
+            (3,) desired wrist-centre acceleration [m/s^2].
+        f_ff : np.ndarray or None
+            (3,) force [N] to add through J^T (the measured contact force fed forward).
+
+        Raises
+        ------
+        ValueError
+            At a singular pose (det J = 0).
+        """
+        q1, q2, q3 = _vec3(q, 'q')
+        qd1, qd2, qd3 = _vec3(qd, 'qd')
+        a1, a2, a3 = (np.asarray(xdd, dtype=float) - self.jdot_qd(q, qd)).tolist()
+        c1, s1, rho, zeta, u, w = self._wrist(q1, q2, q3)
+        det2 = w * rho - zeta * u
+        if rho == 0.0 or det2 == 0.0:
+            raise ValueError(
+                f'The pose q = ({q1:.6g}, {q2:.6g}, {q3:.6g}) rad is singular: J has no inverse.'
+            )
+        # y = J^-1 a with J = Rz(q1) B (see task_state)
+        b1 = c1 * a1 + s1 * a2
+        b2 = c1 * a2 - s1 * a1
+        y1 = b2 / rho
+        r = b1 + _D23 * y1
+        y2 = (-u * r - w * a3) / det2
+        y3 = (zeta * a3 + rho * r) / det2
+        m11, m12, m13, m22, m23, m33, cq1, cq2, cq3, g2, g3 = self._mcg(q2, q3, qd1, qd2, qd3)
+        t1 = m11 * y1 + m12 * y2 + m13 * y3 + cq1
+        t2 = m12 * y1 + m22 * y2 + m23 * y3 + cq2 + g2
+        t3 = m13 * y1 + m23 * y2 + m33 * y3 + cq3 + g3
+        if f_ff is not None:
+            fx, fy, fz = _vec3(f_ff, 'f_ff')
+            fl1 = c1 * fx + s1 * fy
+            fl2 = c1 * fy - s1 * fx
+            t1 += rho * fl2 - _D23 * fl1
+            t2 += zeta * fl1 - rho * fz
+            t3 += w * fl1 - u * fz
+        return np.array((t1, t2, t3))
+
+    def wrist_floats(self, q1: float, q2: float, q3: float) -> tuple[float, float, float]:
+        """``fkine`` on plain floats, for the integrator's inner loop: (x, y, z) [m]."""
+        c1, s1, rho, zeta, _, _ = self._wrist(q1, q2, q3)
+        return c1 * rho - s1 * _D23, s1 * rho + c1 * _D23, zeta
+
+    def accel_floats(self, q1: float, q2: float, q3: float, qd1: float, qd2: float,
+                     qd3: float, t1: float, t2: float, t3: float, fx: float, fy: float,
+                     fz: float) -> tuple[float, float, float]:
+        """``accel`` on plain floats (no checks, no arrays), for the integrator's inner loop.
+
+        Arguments are q [rad], qd [rad/s], tau [N m] and f_ext [N] component by component;
+        returns qdd [rad/s^2].
+        """
         m11, m12, m13, m22, m23, m33, cq1, cq2, cq3, g2, g3 = self._mcg(q2, q3, qd1, qd2, qd3)
         fv, fc = self._fv, self._fc
         b1 = t1 - cq1 - fv[0] * qd1 - fc[0] * _sign(qd1)
         b2 = t2 - cq2 - g2 - fv[1] * qd2 - fc[1] * _sign(qd2)
         b3 = t3 - cq3 - g3 - fv[2] * qd3 - fc[2] * _sign(qd3)
-        if f_ext is not None:
-            fx, fy, fz = _vec3(f_ext, 'f_ext')
+        if fx != 0.0 or fy != 0.0 or fz != 0.0:
             c1, s1, rho, zeta, u, w = self._wrist(q1, q2, q3)
             fl1 = c1 * fx + s1 * fy
             fl2 = c1 * fy - s1 * fx
@@ -577,7 +663,7 @@ class Puma3Arm:
         x3 = y3 / l33
         x2 = (y2 - l32 * x3) / l22
         x1 = (y1 - l21 * x2 - l31 * x3) / l11
-        return np.array((x1, x2, x3))
+        return x1, x2, x3
 
     def kinetic_energy(self, q: np.ndarray, qd: np.ndarray) -> float:
         """Return the kinetic energy 1/2 qd^T M(q) qd [J] (rotors included when enabled).

@@ -126,10 +126,6 @@ class Plant:
             self.saturations += 1
         return clipped
 
-    def _accel(self, t: float, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        f_e = self._env.force(t, self._arm.fkine(q))
-        return self._arm.accel(q, qd, tau, f_e)
-
     def advance(self, tau: np.ndarray, duration_s: float) -> np.ndarray:
         """Hold ``tau`` (3,) [N m] for ``duration_s`` [s]; returns the torque applied.
 
@@ -146,31 +142,53 @@ class Plant:
         tau = self.saturate(tau)
         h = self._config.step_s
         n = max(1, round(duration_s / h))
-        q, qd, t = self.q, self.qd, self.t
-        accel = self._accel
+        # The inner loop runs on plain floats: numpy's per-call overhead on 3-vectors would
+        # cost several times the model itself.
+        q1, q2, q3 = self.q.tolist()
+        v1, v2, v3 = self.qd.tolist()
+        t1, t2, t3 = tau.tolist()
+        wrist = self._arm.wrist_floats
+        accel = self._arm.accel_floats
+        force = self._env.force_floats
+
+        def f(t: float, a1: float, a2: float, a3: float, b1: float, b2: float,
+              b3: float) -> tuple[float, float, float]:
+            fx, fy, fz = force(t, *wrist(a1, a2, a3))
+            return accel(a1, a2, a3, b1, b2, b3, t1, t2, t3, fx, fy, fz)
+
+        k0 = self._step_index
         if self._config.integrator == 'rk4':
-            for _ in range(n):
-                k1v = accel(t, q, qd, tau)
-                q2, qd2 = q + 0.5 * h * qd, qd + 0.5 * h * k1v
-                k2v = accel(t + 0.5 * h, q2, qd2, tau)
-                q3, qd3 = q + 0.5 * h * qd2, qd + 0.5 * h * k2v
-                k3v = accel(t + 0.5 * h, q3, qd3, tau)
-                q4, qd4 = q + h * qd3, qd + h * k3v
-                k4v = accel(t + h, q4, qd4, tau)
-                q = q + (h / 6.0) * (qd + 2.0 * qd2 + 2.0 * qd3 + qd4)
-                qd = qd + (h / 6.0) * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
-                self._step_index += 1
-                t = self._step_index * h
+            h2, h6 = 0.5 * h, h / 6.0
+            for i in range(n):
+                t = (k0 + i) * h
+                a1, a2, a3 = f(t, q1, q2, q3, v1, v2, v3)
+                p1, p2, p3 = q1 + h2 * v1, q2 + h2 * v2, q3 + h2 * v3
+                u1, u2, u3 = v1 + h2 * a1, v2 + h2 * a2, v3 + h2 * a3
+                b1, b2, b3 = f(t + h2, p1, p2, p3, u1, u2, u3)
+                r1, r2, r3 = q1 + h2 * u1, q2 + h2 * u2, q3 + h2 * u3
+                w1, w2, w3 = v1 + h2 * b1, v2 + h2 * b2, v3 + h2 * b3
+                c1, c2, c3 = f(t + h2, r1, r2, r3, w1, w2, w3)
+                s1, s2, s3 = q1 + h * w1, q2 + h * w2, q3 + h * w3
+                z1, z2, z3 = v1 + h * c1, v2 + h * c2, v3 + h * c3
+                d1, d2, d3 = f(t + h, s1, s2, s3, z1, z2, z3)
+                q1 += h6 * (v1 + 2.0 * u1 + 2.0 * w1 + z1)
+                q2 += h6 * (v2 + 2.0 * u2 + 2.0 * w2 + z2)
+                q3 += h6 * (v3 + 2.0 * u3 + 2.0 * w3 + z3)
+                v1 += h6 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+                v2 += h6 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+                v3 += h6 * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
         else:
-            for _ in range(n):
-                qd = qd + h * accel(t, q, qd, tau)
-                q = q + h * qd
-                self._step_index += 1
-                t = self._step_index * h
+            for i in range(n):
+                a1, a2, a3 = f((k0 + i) * h, q1, q2, q3, v1, v2, v3)
+                v1, v2, v3 = v1 + h * a1, v2 + h * a2, v3 + h * a3
+                q1, q2, q3 = q1 + h * v1, q2 + h * v2, q3 + h * v3
+        q, qd = np.array((q1, q2, q3)), np.array((v1, v2, v3))
+        t = (k0 + n) * h
         if not (np.isfinite(q).all() and np.isfinite(qd).all()):
             raise PlantDivergedError(
                 f'the plant state became non-finite at t = {t:.6f} s under tau = {tau}; '
                 'the step was not applied. Check the gains and the torque limits.'
             )
         self.q, self.qd, self.t = q, qd, t
+        self._step_index = k0 + n
         return tau
