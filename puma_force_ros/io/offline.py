@@ -1,0 +1,425 @@
+"""Offline runs as graph logs, and any run log back into a `SimulationResult`.
+
+`write_simulation_mcap` writes an offline run (``puma_force_ros.core.simulator.simulate``) as
+the MCAP file a recorded lockstep graph run produces: the same topics and types (those of
+``puma_force_ros.nodes.conversions.TOPICS`` that carry tick data), the same stamps
+t_k = k T_e, messages built by the same conversion functions the nodes use and serialized
+with ``rclpy.serialization.serialize_message``, and the same metadata records:
+
+- ``scenario``: ``{'name': <scenario name>}``;
+- ``parameters``: ``{<node>: <JSON object of that node's parameters>}`` for every node;
+- ``version``: ``{'puma_force_ros': <package version>}``.
+
+`read_run` turns such a log (offline or recorded) back into a `SimulationResult`: the
+scenario is rebuilt from the ``parameters`` record (``build_scenario``) and every signal of
+``SIMULATIONS`` is taken from the topics or, when no topic carries it, computed from the
+scenario exactly as the simulator does (contact normal, penetration and stiffness from the
+true surface at the true arm's X; Xdot from the controller model's Jacobian). So
+``compute_metrics(read_run(log))`` scores graph and offline logs alike.
+
+Differences from a graph log, by construction: log time equals the stamp (there is no
+receive time offline); /diagnostics (1 Hz of wall time in the graph) is not written; the
+command carries the applied torque, which equals the controller's unless it saturated.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+import importlib
+import json
+import os
+from typing import Any
+
+import numpy as np
+
+from puma_force_ros.core.model import Puma3Arm
+from puma_force_ros.core.scenario import Scenario, build_scenario
+from puma_force_ros.core.simulator import SIGNALS, SimulationResult
+from puma_force_ros.errors import ConfigurationError, LogFileError
+from puma_force_ros.io.mcap_log import McapLogReader, McapLogWriter, library_version
+from puma_force_ros.io.qos import qos_yaml
+
+__all__ = [
+    'METADATA_PARAMETERS',
+    'METADATA_SCENARIO',
+    'METADATA_VERSION',
+    'PUBLISHER_DEPTH',
+    'TICK_TOPICS',
+    'message_class',
+    'read_run',
+    'run_metadata',
+    'write_simulation_mcap',
+]
+
+METADATA_SCENARIO = 'scenario'
+METADATA_PARAMETERS = 'parameters'
+METADATA_VERSION = 'version'
+
+#: History depth the recorder subscribes with, and the offline log states as offered.
+PUBLISHER_DEPTH = 1000
+
+#: Topics carrying one message per control tick, in the order of one lockstep tick.
+TICK_TOPICS: tuple[str, ...] = (
+    '/clock',
+    '/joint_states',
+    '/contact/wrench',
+    '/ft_sensor/wrench',
+    '/reference/trajectory',
+    '/reference/wrench',
+    '/effort_controller/commands',
+    '/controller/position',
+    '/controller/position_command',
+    '/controller/force_offset',
+    '/controller/force_error',
+    '/controller/disturbance',
+    '/controller/compensation',
+    '/controller/network_weights',
+)
+
+_WRENCH_SIGNALS = {'/contact/wrench': 'f_e', '/ft_sensor/wrench': 'f_meas',
+                   '/reference/wrench': 'f_d'}
+_NODES = ('plant', 'ft_sensor', 'trajectory', 'controller')
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def run_metadata(
+    scenario_name: str, parameters: Mapping[str, Mapping[str, Any]]
+) -> dict[str, dict[str, str]]:
+    """The MCAP metadata records of a run (scenario, parameters, version).
+
+    Parameters
+    ----------
+    scenario_name : str
+        The scenario's name.
+    parameters : mapping
+        {node: {parameter: value}} of every node.
+
+    Returns
+    -------
+    dict
+        {record name: {key: string value}}, ready for ``McapLogWriter(metadata=...)``.
+    """
+    return {
+        METADATA_SCENARIO: {'name': str(scenario_name)},
+        METADATA_PARAMETERS: {
+            str(node): json.dumps({k: _jsonable(v) for k, v in values.items()}, sort_keys=True)
+            for node, values in parameters.items()
+        },
+        METADATA_VERSION: {'puma_force_ros': library_version()},
+    }
+
+
+def _parameters_for(scenario: Scenario) -> dict[str, dict[str, Any]]:
+    """The node parameters of a shipped scenario, with the control law actually run."""
+    from puma_force_ros.parameters import scenario_parameters
+
+    try:
+        params = scenario_parameters(scenario.name)
+    except ConfigurationError as exc:
+        raise LogFileError(
+            f'Cannot write the parameters of scenario {scenario.name!r}: it is not a shipped '
+            f'scenario ({exc}); pass parameters= to write_simulation_mcap.'
+        ) from exc
+    params['controller'] = {**params['controller'], 'kind': scenario.controller.kind}
+    rebuilt = build_scenario(params)
+    if (rebuilt.duration_s, rebuilt.control_period_s) != (
+        scenario.duration_s, scenario.control_period_s
+    ):
+        raise LogFileError(
+            f'The shipped scenario {scenario.name!r} (duration {rebuilt.duration_s} s, T_e '
+            f'{rebuilt.control_period_s} s) is not the one simulated (duration '
+            f'{scenario.duration_s} s, T_e {scenario.control_period_s} s); pass parameters= '
+            'to write_simulation_mcap.'
+        )
+    return params
+
+
+def write_simulation_mcap(
+    result: SimulationResult,
+    path: str | os.PathLike[str],
+    *,
+    parameters: Mapping[str, Mapping[str, Any]] | None = None,
+    compression: str = 'zstd',
+    overwrite: bool = True,
+) -> str:
+    """Write an offline run as the MCAP log a recorded graph run of it gives.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        The offline run.
+    path : str or os.PathLike
+        ``*.mcap`` file, or a bag directory (see `McapLogWriter`).
+    parameters : mapping, optional
+        {node: {parameter: value}} that built ``result.scenario``; by default those of the
+        shipped scenario of that name, with the controller kind of the run.
+    compression : {'zstd', 'lz4', 'none'}
+        Chunk compression.
+    overwrite : bool
+        Replace an existing file.
+
+    Returns
+    -------
+    str
+        Path of the ``.mcap`` file written.
+
+    Raises
+    ------
+    LogFileError
+        If the file cannot be written or the parameters cannot be found.
+    """
+    from rclpy.serialization import serialize_message
+
+    from puma_force_ros.core.reference import ReferenceSample
+    from puma_force_ros.nodes import conversions as cv
+
+    scenario = result.scenario
+    params = parameters if parameters is not None else _parameters_for(scenario)
+    te = scenario.control_period_s
+    s = result.signals
+    n = len(result.t)
+    qos = qos_yaml({'depth': PUBLISHER_DEPTH})
+    with McapLogWriter(
+        path, compression=compression, metadata=run_metadata(scenario.name, params),
+        overwrite=overwrite,
+    ) as log:
+        for topic in TICK_TOPICS:
+            log.add_topic(topic, cv.TOPICS[topic], qos)
+        zeros = np.zeros(3)
+        for k in range(n):
+            ns = cv.tick_ns(k, te)
+            traj, f_d = cv.reference_msgs(
+                ns, ReferenceSample(k * te, s['x_d'][k], s['xd_d'][k], s['xdd_d'][k],
+                                    s['f_d'][k]),
+            )
+            messages: list[tuple[str, Any]] = [
+                ('/clock', cv.clock_msg(ns)),
+                ('/joint_states', cv.joint_state_msg(
+                    ns, s['q'][k], s['qd'][k], s['tau'][k - 1] if k else zeros)),
+                ('/contact/wrench', cv.wrench_msg(ns, s['f_e'][k])),
+                ('/ft_sensor/wrench', cv.wrench_msg(ns, s['f_meas'][k])),
+                ('/reference/trajectory', traj),
+                ('/reference/wrench', f_d),
+                ('/effort_controller/commands', cv.command_msg(s['tau'][k])),
+            ]
+            for topic, name in cv.CONTROLLER_SIGNALS.items():
+                messages.append((topic, cv.vector3_msg(ns, s[name][k])))
+            for topic, msg in messages:
+                log.write(topic, serialize_message(msg), ns, ns)
+        return log.path
+
+
+def message_class(type_name: str) -> type:
+    """The Python class of a message type, e.g. ``'sensor_msgs/msg/JointState'``.
+
+    Raises
+    ------
+    MessageDefinitionError
+        If the name is malformed or the interface package is not installed.
+    """
+    from puma_force_ros.errors import MessageDefinitionError
+    from puma_force_ros.io.msgdefs import normalize_type_name
+
+    package, _, name = normalize_type_name(type_name).split('/')
+    try:
+        module = importlib.import_module(f'{package}.msg')
+        return getattr(module, name)
+    except (ImportError, AttributeError) as exc:
+        raise MessageDefinitionError(
+            f'Message type {type_name!r} is not installed as a Python module ({exc}).'
+        ) from exc
+
+
+def _log_parameters(reader: McapLogReader) -> dict[str, dict[str, Any]]:
+    records = reader.metadata()
+    record = records.get(METADATA_PARAMETERS)
+    if not record:
+        raise LogFileError(
+            f'Log {reader.path} has no {METADATA_PARAMETERS!r} metadata record, so its scenario '
+            'cannot be rebuilt (it was not written by puma_force_ros, or the recorder was '
+            'started without run_metadata_json).'
+        )
+    params: dict[str, dict[str, Any]] = {}
+    for node, text in record.items():
+        try:
+            values = json.loads(text)
+        except ValueError as exc:
+            raise LogFileError(
+                f'Log {reader.path}: the parameters of node {node!r} are not valid JSON ({exc}).'
+            ) from exc
+        if not isinstance(values, dict):
+            raise LogFileError(
+                f'Log {reader.path}: the parameters of node {node!r} are not a JSON object.'
+            )
+        params[node] = values
+    missing = [node for node in _NODES if node not in params]
+    if missing:
+        raise LogFileError(
+            f'Log {reader.path} holds no parameters for node(s) {missing}, so its scenario '
+            'cannot be rebuilt.'
+        )
+    return params
+
+
+def read_run(path: str | os.PathLike[str]) -> SimulationResult:
+    """Rebuild the `SimulationResult` of a run log (recorded graph run or offline log).
+
+    Signals are sampled on the ticks every tick topic present covers from tick 0 on (a log cut
+    short by a crash yields its complete ticks). Signals whose topics were not recorded are
+    left out of ``signals``.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        ``.mcap`` file or bag directory.
+
+    Returns
+    -------
+    SimulationResult
+        Scenario rebuilt from the ``parameters`` metadata; ``t`` = k T_e; ``saturations`` the
+        ticks whose command exceeded the scenario's torque limits.
+
+    Raises
+    ------
+    LogFileError
+        If the file is unreadable, holds no parameters, or no complete tick.
+    ConfigurationError
+        If the recorded parameters do not build a valid scenario.
+
+    Warns
+    -----
+    RuntimeWarning
+        If the file is truncated.
+    """
+    from rclpy.serialization import deserialize_message
+
+    from puma_force_ros.nodes import conversions as cv
+
+    with McapLogReader(path) as reader:
+        params = _log_parameters(reader)
+        scenario = build_scenario(params)
+        te = scenario.control_period_s
+        present = [t for t in TICK_TOPICS if t in reader.topics()]
+        types = {t: message_class(reader.topics()[t]) for t in present}
+        by_tick: dict[str, dict[int, Any]] = {t: {} for t in present}
+        commands: list[np.ndarray] = []
+        for raw in reader.messages(present):
+            msg = deserialize_message(raw.data, types[raw.topic])
+            try:
+                if raw.topic == '/effort_controller/commands':
+                    # No stamp: the k-th command answers tick k (lockstep order).
+                    commands.append(cv.command_array(msg))
+                    continue
+                if raw.topic == '/clock':
+                    k = cv.tick_index(cv.clock_ns(msg), te)
+                    by_tick[raw.topic][k] = None
+                    continue
+                k = cv.tick_index(cv.stamp_ns(msg), te)
+                by_tick[raw.topic][k] = _values(raw.topic, msg, cv)
+            except cv.MessageRejectedError as exc:
+                raise LogFileError(
+                    f'Log {reader.path}: a {raw.topic} message is not valid ({exc}).'
+                ) from exc
+    if '/effort_controller/commands' in by_tick:
+        by_tick['/effort_controller/commands'] = dict(enumerate(commands))
+    return _result(scenario, by_tick, str(path))
+
+
+def _values(topic: str, msg: Any, cv: Any) -> Any:
+    if topic == '/joint_states':
+        return cv.joint_state_arrays(msg)
+    if topic in _WRENCH_SIGNALS:
+        return msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z
+    if topic == '/reference/trajectory':
+        point = msg.points[0]
+        return tuple(
+            np.array([v.x, v.y, v.z]) for v in (
+                point.transforms[0].translation, point.velocities[0].linear,
+                point.accelerations[0].linear,
+            )
+        )
+    return msg.vector.x, msg.vector.y, msg.vector.z
+
+
+def _complete_ticks(by_tick: Mapping[str, Mapping[int, Any]]) -> int:
+    """Number of leading ticks 0, 1, ... that every present topic holds."""
+    n = 0
+    while all(n in ticks for ticks in by_tick.values()):
+        n += 1
+    return n
+
+
+def _result(scenario: Scenario, by_tick: dict[str, dict[int, Any]], path: str) -> SimulationResult:
+    from puma_force_ros.nodes.conversions import CONTROLLER_SIGNALS
+
+    n = _complete_ticks(by_tick) if by_tick else 0
+    if n == 0:
+        raise LogFileError(
+            f'Log {path} holds no complete control tick (topics {sorted(by_tick)}).'
+        )
+    te = scenario.control_period_s
+    signals: dict[str, np.ndarray] = {}
+
+    def column(topic: str) -> list[Any]:
+        return [by_tick[topic][k] for k in range(n)]
+
+    if '/joint_states' in by_tick:
+        states = column('/joint_states')
+        signals['q'] = np.array([s[0] for s in states])
+        signals['qd'] = np.array([s[1] for s in states])
+    saturations = 0
+    if '/effort_controller/commands' in by_tick:
+        command = np.array(column('/effort_controller/commands'))
+        limit = np.asarray(scenario.plant.torque_limit_n_m)
+        signals['tau'] = np.clip(command, -limit, limit)
+        saturations = int(np.count_nonzero(np.any(signals['tau'] != command, axis=1)))
+    for topic, name in _WRENCH_SIGNALS.items():
+        if topic in by_tick:
+            signals[name] = np.array(column(topic), dtype=float)
+    if '/reference/trajectory' in by_tick:
+        refs = column('/reference/trajectory')
+        for i, name in enumerate(('x_d', 'xd_d', 'xdd_d')):
+            signals[name] = np.array([r[i] for r in refs])
+    for topic, name in CONTROLLER_SIGNALS.items():
+        if topic in by_tick:
+            signals[name] = np.array(column(topic), dtype=float)
+    if 'q' in signals:
+        _derived(scenario, signals, n)
+    t = np.arange(n) * te
+    ordered = {name: signals[name] for name in SIGNALS if name in signals}
+    return SimulationResult(scenario, t, ordered, saturations)
+
+
+def _derived(scenario: Scenario, signals: dict[str, np.ndarray], n: int) -> None:
+    """Signals no topic carries, computed from the joint state as the simulator does."""
+    te = scenario.control_period_s
+    h = scenario.plant.step_s
+    substeps = max(1, round(te / h))
+    true_arm = Puma3Arm(scenario.plant.arm)
+    model_arm = Puma3Arm(scenario.controller.model)
+    env = scenario.environment
+    xd = np.zeros((n, 3))
+    normal = np.zeros((n, 3))
+    stiffness = np.zeros(n)
+    penetration = np.zeros(n)
+    for k in range(n):
+        q, qd = signals['q'][k], signals['qd'][k]
+        xd[k] = model_arm.task_state(q, qd)[1]
+        # The plant's own clock: step index times h, as Plant.advance counts it.
+        contact = env.contact((k * substeps) * h, true_arm.fkine(q))
+        normal[k] = contact.normal
+        stiffness[k] = contact.stiffness_n_per_m
+        penetration[k] = contact.penetration_m
+    signals['xd'] = xd
+    signals['normal'] = normal
+    signals['stiffness'] = stiffness
+    signals['penetration'] = penetration
