@@ -270,18 +270,22 @@ class ContactEnvironment:
         Geometry of the surface at rest.
     stiffness : StiffnessProfile
         k_e(t) [N/m].
+    unilateral : bool
+        True (the physical case): no force outside the surface. False: a bilateral spring,
+        the paper's linear model (17) taken literally, as the stability analysis assumes.
     """
 
     surface: Surface
     stiffness: StiffnessProfile = field(
         default_factory=lambda: StiffnessProfile((1.0e4,), (0.0,))
     )
+    unilateral: bool = True
 
     def contact(self, t: float, x: np.ndarray) -> Contact:
         """Contact state at time ``t`` [s] for the end-effector position ``x`` (3,) [m]."""
         depth, n = self.surface.penetration(x)
         ke = self.stiffness.at(t)
-        if depth > 0.0:
+        if depth > 0.0 or not self.unilateral:
             force = (ke * depth) * n
         else:
             force = np.zeros(3)
@@ -290,7 +294,7 @@ class ContactEnvironment:
     def force_floats(self, t: float, x: float, y: float, z: float) -> tuple[float, float, float]:
         """``force`` on plain floats, for the integrator's inner loop: F_e components [N]."""
         depth, nx, ny, nz = self.surface.penetration_floats(x, y, z)
-        if depth <= 0.0:
+        if depth <= 0.0 and self.unilateral:
             return 0.0, 0.0, 0.0
         f = self.stiffness.at(t) * depth
         return f * nx, f * ny, f * nz
@@ -298,6 +302,6 @@ class ContactEnvironment:
     def force(self, t: float, x: np.ndarray) -> np.ndarray:
         """F_e (3,) [N] at time ``t`` [s] for position ``x`` (3,) [m]."""
         depth, n = self.surface.penetration(x)
-        if depth <= 0.0:
+        if depth <= 0.0 and self.unilateral:
             return np.zeros(3)
         return (self.stiffness.at(t) * depth) * n
