@@ -1,0 +1,391 @@
+"""The recorder node: every matching topic of the graph, raw, into a rosbag2-compatible MCAP.
+
+Topics
+------
+Subscribes (raw CDR bytes, never deserialized) to every topic whose name matches one of the
+``topics`` regular expressions (``re.fullmatch``), discovered every
+``discovery_period_s`` [s] of wall time, with reliable / keep-last 1000 QoS (best effort when
+every publisher offers only that, transient local when every publisher offers that).
+``/rosout`` and ``/parameter_events`` are recorded only when a pattern is exactly their name.
+
+What is written (see `puma_force_ros.io.mcap_log.McapLogWriter`):
+
+- per message: log time = receive time (``received_timestamp`` of the middleware, system
+  clock [ns]); publish time = the message's own stamp when its type starts with a
+  ``std_msgs/Header`` or a ``builtin_interfaces/Time`` (read straight from the CDR bytes:
+  int32 sec and uint32 nanosec right after the 4-byte encapsulation header), else the
+  receive time (e.g. the ``Float64MultiArray`` commands);
+- per topic: the channel metadata ``offered_qos_profiles`` (of the publishers seen when it
+  was subscribed) and ``topic_type_hash``;
+- metadata records ``scenario`` ({'name'}), ``parameters`` ({node: JSON of its parameters},
+  from the ``run_metadata_json`` parameter) and ``version`` ({'puma_force_ros'}), written
+  first so that a file cut short by a crash still holds them.
+
+The file is flushed every ``flush_period_s`` [s] of wall time (a crash loses at most that
+much) and closed properly on shutdown, Ctrl-C and SIGTERM.
+
+Parameters
+----------
+The recorder's entries of ``puma_force_ros.parameters.SCHEMA`` (``output_path``, ``topics``,
+``compression``, ``flush_period_s``, plus the shared ones, of which it reads
+``scenario_name``) and two node-local ones:
+
+run_metadata_json : str
+    JSON object {node: {parameter: value}} of every node of the run (the launcher fills it);
+    written as the ``parameters`` record. Empty: the record holds the recorder's own
+    parameters only, and the log cannot be turned back into a scenario.
+discovery_period_s : float
+    Wall time between topic discoveries [s].
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from datetime import datetime
+from functools import cache
+import json
+import os
+import re
+import struct
+import sys
+import time
+from typing import Any
+
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
+
+from puma_force_ros.errors import ConfigurationError, MessageDefinitionError, PumaForceError
+from puma_force_ros.io.mcap_log import McapLogWriter
+from puma_force_ros.io.msgdefs import message_definition
+from puma_force_ros.io.offline import PUBLISHER_DEPTH, message_class, run_metadata
+from puma_force_ros.io.qos import qos_yaml
+from puma_force_ros.parameters import node_specs
+
+__all__ = ['RecorderNode', 'main', 'stamp_reader']
+
+#: Infrastructure topics left out unless a pattern names them exactly.
+INFRASTRUCTURE_TOPICS = frozenset({'/rosout', '/parameter_events'})
+#: Messages taken per subscription and callback before yielding to the executor.
+DRAIN_BATCH = 2000
+
+_STAMP_LE = struct.Struct('<iI')
+_STAMP_BE = struct.Struct('>iI')
+_STAMP_TYPES = frozenset({'Header', 'std_msgs/Header', 'std_msgs/msg/Header',
+                          'builtin_interfaces/Time', 'builtin_interfaces/msg/Time'})
+
+
+def _first_field_type(definition: str) -> str | None:
+    """The type of the first field of a ``.msg`` text (constants and comments skipped)."""
+    for line in definition.splitlines():
+        if line.startswith('=='):
+            return None  # the definitions of dependencies begin: the root has no field
+        text = line.split('#', 1)[0]
+        tokens = text.split()
+        if len(tokens) < 2 or '=' in text:
+            continue
+        return tokens[0]
+    return None
+
+
+@cache
+def stamp_reader(type_name: str) -> Callable[[bytes], int | None] | None:
+    """A function reading the source stamp [ns] from CDR bytes of ``type_name``, or None.
+
+    Types whose first field is a ``std_msgs/Header`` or a ``builtin_interfaces/Time`` (e.g.
+    ``rosgraph_msgs/Clock``) carry their stamp in the 8 bytes after the 4-byte encapsulation
+    header; other types have no stamp (None). The function returns None for bytes too short
+    or a negative time.
+    """
+    try:
+        first = _first_field_type(message_definition(type_name))
+    except MessageDefinitionError:
+        return None
+    if first not in _STAMP_TYPES:
+        return None
+
+    def read(data: bytes) -> int | None:
+        if len(data) < 12:
+            return None
+        layout = _STAMP_LE if data[1] & 1 else _STAMP_BE
+        sec, nanosec = layout.unpack_from(data, 4)
+        if sec < 0 or nanosec >= 1_000_000_000:
+            return None
+        return sec * 1_000_000_000 + nanosec
+
+    return read
+
+
+def _descriptor(spec: Any) -> ParameterDescriptor:
+    descriptor = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
+    if spec.kind == 'float' and (spec.low is not None or spec.high is not None):
+        low = -sys.float_info.max if spec.low is None else float(spec.low)
+        high = sys.float_info.max if spec.high is None or spec.high == float('inf') else float(
+            spec.high)
+        descriptor.floating_point_range = [
+            FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+    elif spec.kind == 'int' and (spec.low is not None or spec.high is not None):
+        low = -(2**63) if spec.low is None else int(spec.low)
+        high = 2**63 - 1 if spec.high is None else int(spec.high)
+        descriptor.integer_range = [IntegerRange(from_value=low, to_value=high, step=0)]
+    return descriptor
+
+
+class _Topic:
+    """A recorded topic: its subscription, stamp reader and message count."""
+
+    __slots__ = ('count', 'name', 'stamp', 'subscription', 'type_name')
+
+    def __init__(self, name: str, type_name: str) -> None:
+        self.name = name
+        self.type_name = type_name
+        self.stamp = stamp_reader(type_name)
+        self.count = 0
+        self.subscription: Any = None
+
+
+class RecorderNode(Node):
+    """Records the graph's topics to MCAP (see the module docstring).
+
+    Parameters
+    ----------
+    **kwargs
+        Forwarded to ``rclpy.node.Node`` (``context=``, ``parameter_overrides=`` ...).
+
+    Raises
+    ------
+    ConfigurationError
+        If a topic pattern is not a valid regular expression or ``run_metadata_json`` is not
+        a JSON object of objects.
+    LogFileError
+        If the output file cannot be created.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('recorder', **kwargs)
+        self._declare_parameters()
+        get = self.get_parameter
+        patterns = list(get('topics').value)
+        try:
+            self._patterns = [re.compile(p) for p in patterns]
+        except re.error as exc:
+            raise ConfigurationError(
+                f'parameter recorder.topics holds an invalid regular expression: {exc} '
+                f'(patterns {patterns}).'
+            ) from exc
+        self._exact = set(patterns)
+        scenario = str(get('scenario_name').value)
+        path = str(get('output_path').value) or self._default_path(scenario)
+        parameters = self._run_parameters(str(get('run_metadata_json').value))
+        directory = os.path.dirname(path)
+        if directory and path.endswith('.mcap'):
+            os.makedirs(directory, exist_ok=True)
+        self._log = McapLogWriter(
+            path,
+            compression=str(get('compression').value),
+            metadata=run_metadata(scenario, parameters),
+        )
+        self._topics: dict[str, _Topic] = {}
+        self._skipped: set[str] = set()
+        self._closed = False
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self._flush_timer = self.create_timer(
+            float(get('flush_period_s').value), self._flush, clock=wall)
+        self._discovery_timer = self.create_timer(
+            float(get('discovery_period_s').value), self.discover, clock=wall)
+        self.discover()
+        self.get_logger().info(f'Recording to {self._log.path}')
+
+    # ------------------------------------------------------------------ set-up
+
+    def _declare_parameters(self) -> None:
+        for spec in node_specs('recorder'):
+            self.declare_parameter(spec.name, spec.default, _descriptor(spec))
+        self.declare_parameter('run_metadata_json', '', ParameterDescriptor(
+            description='JSON object {node: {parameter: value}} of every node of the run.',
+            read_only=True))
+        self.declare_parameter('discovery_period_s', 0.5, ParameterDescriptor(
+            description='Wall time between topic discoveries [s].',
+            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=3600.0)],
+            read_only=True))
+        self.add_on_set_parameters_callback(self._check_parameters)
+
+    def _check_parameters(self, parameters: list[Any]) -> SetParametersResult:
+        for parameter in parameters:
+            if parameter.name == 'topics':
+                try:
+                    [re.compile(p) for p in parameter.value]
+                except re.error as exc:
+                    return SetParametersResult(
+                        successful=False, reason=f'invalid regular expression: {exc}')
+        return SetParametersResult(successful=True)
+
+    @staticmethod
+    def _default_path(scenario: str) -> str:
+        stamp = datetime.now().strftime('%Y%m%d_%H%M%S')
+        return os.path.join('runs', f'{stamp}_{scenario}.mcap')
+
+    def _run_parameters(self, text: str) -> dict[str, dict[str, Any]]:
+        if not text:
+            own = {name: value.value for name, value in self._parameters.items()
+                   if name not in ('run_metadata_json',)}
+            return {'recorder': own}
+        try:
+            parameters = json.loads(text)
+        except ValueError as exc:
+            raise ConfigurationError(
+                f'parameter recorder.run_metadata_json is not valid JSON: {exc}.') from exc
+        if not isinstance(parameters, dict) or not all(
+            isinstance(v, dict) for v in parameters.values()
+        ):
+            raise ConfigurationError(
+                'parameter recorder.run_metadata_json must be a JSON object mapping each node '
+                f'name to an object of its parameters; got {text[:80]!r}.'
+            )
+        return parameters
+
+    # ------------------------------------------------------------------ topics
+
+    def _wanted(self, topic: str) -> bool:
+        if topic in INFRASTRUCTURE_TOPICS:
+            return topic in self._exact
+        return any(p.fullmatch(topic) for p in self._patterns)
+
+    def discover(self) -> None:
+        """Subscribe to every matching topic not yet recorded."""
+        if self._closed:
+            return
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._topics or topic in self._skipped or not self._wanted(topic):
+                continue
+            if len(types) != 1:
+                self.get_logger().warning(
+                    f'Not recording {topic}: it has several types {types}.')
+                self._skipped.add(topic)
+                continue
+            try:
+                self._subscribe(topic, types[0])
+            except (PumaForceError, ValueError) as exc:
+                self.get_logger().warning(f'Not recording {topic}: {exc}')
+                self._skipped.add(topic)
+
+    def _subscribe(self, topic: str, type_name: str) -> None:
+        publishers = self.get_publishers_info_by_topic(topic)
+        offered = [info.qos_profile for info in publishers]
+        reliability = ReliabilityPolicy.RELIABLE
+        if offered and all(p.reliability == ReliabilityPolicy.BEST_EFFORT for p in offered):
+            reliability = ReliabilityPolicy.BEST_EFFORT
+        durability = DurabilityPolicy.VOLATILE
+        if offered and all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered):
+            durability = DurabilityPolicy.TRANSIENT_LOCAL
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=PUBLISHER_DEPTH,
+                         reliability=reliability, durability=durability)
+        msg_type = message_class(type_name)
+        offered_yaml = qos_yaml(offered) if offered else qos_yaml({'depth': PUBLISHER_DEPTH})
+        self._log.add_topic(topic, type_name, offered_yaml)
+        entry = _Topic(topic, type_name)
+        entry.subscription = self.create_subscription(
+            msg_type, topic, self._callback(entry), qos, raw=True)
+        self._topics[topic] = entry
+        self.get_logger().debug(f'Recording {topic} ({type_name})')
+
+    def _callback(self, entry: _Topic) -> Callable[[bytes, Any], None]:
+        def on_message(data: bytes, info: Any) -> None:
+            self._write(entry, data, info)
+            self._drain(entry, DRAIN_BATCH)
+
+        return on_message
+
+    def _write(self, entry: _Topic, data: bytes, info: Any) -> None:
+        received = info['received_timestamp'] or time.time_ns()
+        stamp = entry.stamp(data) if entry.stamp is not None else None
+        self._log.write(entry.name, data, received, received if stamp is None else stamp)
+        entry.count += 1
+
+    def _drain(self, entry: _Topic, limit: int | None) -> int:
+        """Take queued messages of one topic directly (no executor round trip)."""
+        subscription = entry.subscription
+        taken = 0
+        with subscription.handle:
+            take = subscription.handle.take_message
+            msg_type = subscription.msg_type
+            while limit is None or taken < limit:
+                result = take(msg_type, True)
+                if result is None:
+                    break
+                self._write(entry, result[0], result[1])
+                taken += 1
+        return taken
+
+    # ------------------------------------------------------------------ output
+
+    @property
+    def path(self) -> str:
+        """The ``.mcap`` file being written."""
+        return self._log.path
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Messages written per topic."""
+        return {name: entry.count for name, entry in self._topics.items()}
+
+    def _flush(self) -> None:
+        if not self._closed:
+            self._log.flush()
+
+    def close(self) -> None:
+        """Take what is still queued, write the summary and close the file; idempotent."""
+        if self._closed:
+            return
+        for entry in self._topics.values():
+            try:
+                self._drain(entry, None)
+            except Exception:  # noqa: BLE001 - a shut-down context refuses takes; keep closing
+                break
+        self._closed = True
+        self._log.close()
+        total = sum(self.counts.values())
+        detail = ', '.join(f'{name} {count}' for name, count in sorted(self.counts.items()))
+        self.get_logger().info(
+            f'Wrote {total} messages on {len(self._topics)} topics to {self._log.path}'
+            + (f': {detail}' if detail else ''))
+
+    def destroy_node(self) -> None:
+        """Close the log, then destroy the node."""
+        self.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> None:
+    """Console script: record until Ctrl-C or SIGTERM, then close the file."""
+    rclpy.init(args=args)
+    node: RecorderNode | None = None
+    try:
+        node = RecorderNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except PumaForceError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        sys.exit(2)
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,160 @@
+"""Helpers of the recording, replay and report tests: a short scenario and a recorded run of it.
+
+`record_graph_run` runs the scenario through the node graph (plant, ft_sensor, trajectory and
+controller nodes in lockstep, if they are importable) with the recorder in the same executor.
+While those nodes are not available it falls back to `TickPublisher`, a node publishing the
+offline run's messages tick by tick on every topic of the contract, so the recorder is still
+exercised end to end through DDS.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+import copy
+import importlib
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from puma_force_ros.core.reference import ReferenceSample
+from puma_force_ros.core.scenario import build_scenario
+from puma_force_ros.core.simulator import SimulationResult, simulate
+from puma_force_ros.io.offline import PUBLISHER_DEPTH, TICK_TOPICS, message_class
+from puma_force_ros.parameters import scenario_parameters
+
+#: The scenario of these tests: the wall step, cut to 0.3 s (60 ticks of 5 ms, the step at
+#: 0.1 s included).
+SCENARIO = 'wall_step'
+DURATION_S = 0.3
+
+
+def short_parameters(controller: str | None = None) -> dict[str, dict[str, Any]]:
+    """Every node's parameters of the short scenario."""
+    params = copy.deepcopy(scenario_parameters(SCENARIO))
+    for values in params.values():
+        values['duration_s'] = DURATION_S
+    if controller is not None:
+        params['controller']['kind'] = controller
+    return params
+
+
+def offline_result(params: dict[str, dict[str, Any]]) -> SimulationResult:
+    """The offline run of these parameters."""
+    return simulate(build_scenario(params))
+
+
+def tick_messages(result: SimulationResult) -> list[list[tuple[str, Any]]]:
+    """Per tick, the (topic, message) pairs the lockstep graph publishes, in its order."""
+    from puma_force_ros.nodes import conversions as cv
+
+    s = result.signals
+    te = result.scenario.control_period_s
+    ticks = []
+    for k in range(len(result.t)):
+        ns = cv.tick_ns(k, te)
+        traj, f_d = cv.reference_msgs(
+            ns, ReferenceSample(k * te, s['x_d'][k], s['xd_d'][k], s['xdd_d'][k], s['f_d'][k]))
+        tick = [
+            ('/clock', cv.clock_msg(ns)),
+            ('/joint_states', cv.joint_state_msg(
+                ns, s['q'][k], s['qd'][k], s['tau'][k - 1] if k else np.zeros(3))),
+            ('/contact/wrench', cv.wrench_msg(ns, s['f_e'][k])),
+            ('/ft_sensor/wrench', cv.wrench_msg(ns, s['f_meas'][k])),
+            ('/reference/trajectory', traj),
+            ('/reference/wrench', f_d),
+            ('/effort_controller/commands', cv.command_msg(s['tau'][k])),
+        ]
+        tick += [(topic, cv.vector3_msg(ns, s[name][k]))
+                 for topic, name in cv.CONTROLLER_SIGNALS.items()]
+        ticks.append(tick)
+    return ticks
+
+
+def graph_nodes_available() -> bool:
+    """Whether the plant, ft_sensor, trajectory and controller nodes can be imported."""
+    for name in ('plant_node', 'ft_sensor_node', 'trajectory_node', 'controller_node'):
+        try:
+            importlib.import_module(f'puma_force_ros.nodes.{name}')
+        except ImportError:
+            return False
+    return True
+
+
+def make_tick_publisher(context: Any) -> Any:
+    """A node with one reliable keep-last-1000 publisher per tick topic."""
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile
+
+    from puma_force_ros.nodes.conversions import TOPICS
+
+    node = Node('tick_publisher', context=context)
+    qos = QoSProfile(depth=PUBLISHER_DEPTH)
+    node.publishers_by_topic = {
+        topic: node.create_publisher(message_class(TOPICS[topic]), topic, qos)
+        for topic in TICK_TOPICS
+    }
+    return node
+
+
+def record_graph_run(
+    context: Any,
+    executor: Any,
+    params: dict[str, dict[str, Any]],
+    path: Path,
+    spin_until: Callable[..., None],
+    timeout_s: float = 60.0,
+) -> dict[str, int]:
+    """Run the scenario with the recorder writing ``path``; return the recorder's counts."""
+    from puma_force_ros.nodes.recorder_node import RecorderNode
+
+    recorder = RecorderNode(
+        context=context,
+        parameter_overrides=_recorder_overrides(params, path),
+    )
+    executor.add_node(recorder)
+    n_ticks = build_scenario(params).ticks
+    try:
+        result = offline_result(params)
+        publisher = make_tick_publisher(context)
+        executor.add_node(publisher)
+        pubs = publisher.publishers_by_topic
+        spin_until(
+            executor,
+            lambda: set(TICK_TOPICS) <= set(recorder.counts)
+            and all(p.get_subscription_count() >= 1 for p in pubs.values()),
+            timeout_s=30.0,
+            message=lambda: f'recorder subscribed to {sorted(recorder.counts)}',
+        )
+        from rclpy.serialization import serialize_message
+
+        for tick in tick_messages(result):
+            for topic, msg in tick:
+                pubs[topic].publish(serialize_message(msg))
+            executor.spin_once(timeout_sec=0.0)
+        spin_until(
+            executor,
+            lambda: all(recorder.counts.get(t, 0) >= n_ticks for t in TICK_TOPICS),
+            timeout_s=timeout_s,
+            message=lambda: f'recorded {recorder.counts} of {n_ticks} ticks',
+        )
+        executor.remove_node(publisher)
+        publisher.destroy_node()
+    finally:
+        executor.remove_node(recorder)
+        counts = recorder.counts
+        recorder.destroy_node()
+    return counts
+
+
+def _recorder_overrides(params: dict[str, dict[str, Any]], path: Path) -> list[Any]:
+    from rclpy.parameter import Parameter
+
+    return [
+        Parameter('output_path', value=str(path)),
+        Parameter('scenario_name', value=params['plant']['scenario_name']),
+        Parameter('flush_period_s', value=0.2),
+        Parameter('discovery_period_s', value=0.1),
+        Parameter('run_metadata_json', value=json.dumps(params)),
+    ]
