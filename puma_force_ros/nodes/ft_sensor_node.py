@@ -1,0 +1,116 @@
+"""The force/torque sensor node: the true contact force in, the measured force out.
+
+Topics
+------
+Subscribes ``/contact/wrench`` (geometry_msgs/WrenchStamped, true F_e [N], stamp t_k).
+Publishes ``/ft_sensor/wrench`` (WrenchStamped, measured F_e [N], the same stamp t_k) and
+``/diagnostics`` (1 Hz wall).
+
+Each accepted tick is passed once through the core ``FtSensorModel.measure`` (bias, noise,
+low-pass, delay). Messages with non-finite values, another frame than ``base_link``, stamps
+off the tick grid, repeated, older than the last or far ahead are rejected and counted.
+
+The input subscription is created only once /ft_sensor/wrench has a subscriber, so a lockstep
+plant that sees this node's subscription knows the whole path is matched.
+
+Parameters
+----------
+The shared ones and ``bias_n``, ``noise_std_n`` (changeable live: the model restarts),
+``lowpass_hz``, ``delay_samples``, ``seed`` (see config/defaults.yaml).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from geometry_msgs.msg import WrenchStamped
+from rclpy.node import Node
+
+from puma_force_ros.core.scenario import build_sensor_config
+from puma_force_ros.core.sensor import FtSensorModel
+from puma_force_ros.nodes.conversions import (
+    MessageRejectedError,
+    StampGuard,
+    stamp_ns,
+    wrench_force,
+    wrench_msg,
+)
+from puma_force_ros.nodes.node_parameters import (
+    LOOP_QOS,
+    Health,
+    NodeParameters,
+    Rejections,
+    run_node,
+    steady_timer,
+    use_sim_time_by_default,
+)
+
+__all__ = ['FtSensorNode', 'main']
+
+#: How far ahead of the node's present a stamp may lie [ns].
+FUTURE_HORIZON_NS = 1_000_000_000
+
+
+class FtSensorNode(Node):
+    """Measured force from the true one, tick by tick (see the module docstring)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('ft_sensor', **kwargs)
+        use_sim_time_by_default(self)
+        self.params = NodeParameters(self, 'ft_sensor')
+        self.params.on_change(self._on_parameters_changed)
+        self._period_s = self.params.values['control_period_s']
+        self.sensor = FtSensorModel(build_sensor_config(self.params.values))
+        self.guard = StampGuard(self._period_s, FUTURE_HORIZON_NS, '/contact/wrench')
+        self.rejections = Rejections(self)
+        self.received = 0
+        self.published = 0
+        self.model_restarts = 0
+        self.publisher = self.create_publisher(WrenchStamped, '/ft_sensor/wrench', LOOP_QOS)
+        self.subscription = None
+        self._gate = steady_timer(self, 0.02, self._open_when_matched)
+        self.health = Health(self, 'ft_sensor', self._health_values)
+
+    def _open_when_matched(self) -> None:
+        if self.publisher.get_subscription_count() < 1:
+            return
+        self._gate.cancel()
+        self.subscription = self.create_subscription(
+            WrenchStamped, '/contact/wrench', self.on_contact_wrench, LOOP_QOS
+        )
+
+    def on_contact_wrench(self, msg: WrenchStamped) -> None:
+        """Validate tick k's true force, measure it, publish it stamped t_k."""
+        self.received += 1
+        try:
+            ns = stamp_ns(msg)
+            self.guard.check(ns, self.get_clock().now().nanoseconds)
+            force = wrench_force(msg)
+        except MessageRejectedError as exc:
+            self.rejections('/contact/wrench', exc)
+            return
+        self.guard.accept(ns)
+        self.publisher.publish(wrench_msg(ns, self.sensor.measure(force)))
+        self.published += 1
+
+    def _on_parameters_changed(self, changed: dict[str, Any]) -> None:
+        self.sensor = FtSensorModel(build_sensor_config(self.params.values))
+        self.model_restarts += 1
+        self.get_logger().info(f'sensor model restarted with {changed}')
+
+    def _health_values(self) -> dict[str, object]:
+        return {
+            'received': self.received,
+            'published': self.published,
+            'model_restarts': self.model_restarts,
+            **self.rejections.values(),
+        }
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``ft_sensor``."""
+    return run_node(FtSensorNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,391 @@
+"""Parameters of a node from the schema, and the scaffolding the four nodes share.
+
+Parameters: `NodeParameters` declares every parameter of ``parameters.node_specs(node)``
+(plus node-local extras) with a ``ParameterDescriptor`` (description, range, read-only),
+reads the values back, validates them with ``parameters.validate_node_parameters`` and a
+node's cross-parameter check, and installs a set-parameters callback that refuses invalid
+changes with a reason sentence (the running value stays). The node works from the frozen
+snapshot `NodeParameters.values`.
+
+Scaffolding: the loop QoS (reliable, keep-last 1000), wall-clock (steady) timers that keep
+running without /clock, the 1 Hz /diagnostics publisher (`Health`), and `run_node`, the body
+of every console script's ``main``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Mapping
+import math
+from types import MappingProxyType
+from typing import Any
+
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import (
+    InvalidParameterTypeException,
+    InvalidParameterValueException,
+    ParameterException,
+)
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.timer import Timer
+
+from puma_force_ros.core.control import Gains, check_routh
+from puma_force_ros.errors import ConfigurationError, PumaForceError
+from puma_force_ros.nodes.conversions import (
+    MessageRejectedError,
+    RejectionCounter,
+    diagnostic_array_msg,
+)
+from puma_force_ros.parameters import ParameterSpec, node_specs, validate_node_parameters
+
+__all__ = [
+    'LOOP_QOS',
+    'OPEN_BOUND',
+    'Health',
+    'NodeParameters',
+    'Rejections',
+    'descriptor',
+    'routh_cross_check',
+    'run_node',
+    'steady_timer',
+    'use_sim_time_by_default',
+]
+
+#: Stand-in for an open side of a floating-point range (rclpy needs finite bounds).
+OPEN_BOUND = 1.0e300
+
+#: Every topic of the control loop: nothing may be dropped, even when a reader lags.
+LOOP_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+_TYPES = {
+    'bool': ParameterType.PARAMETER_BOOL,
+    'int': ParameterType.PARAMETER_INTEGER,
+    'float': ParameterType.PARAMETER_DOUBLE,
+    'str': ParameterType.PARAMETER_STRING,
+    'float_array': ParameterType.PARAMETER_DOUBLE_ARRAY,
+    'str_array': ParameterType.PARAMETER_STRING_ARRAY,
+}
+
+CrossCheck = Callable[[Mapping[str, Any]], None]
+
+
+def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
+    """The ``ParameterDescriptor`` of one schema entry."""
+    kind = spec.kind
+    text = spec.description
+    if spec.choices is not None:
+        text += f' One of {list(spec.choices)}.'
+    if spec.length is not None:
+        text += f' {spec.length} numbers.'
+    d = ParameterDescriptor(
+        name=spec.name,
+        type=_TYPES[kind],
+        description=text,
+        read_only=spec.read_only,
+    )
+    if kind == 'float' and (spec.low is not None or spec.high is not None):
+        low = -OPEN_BOUND if spec.low is None or math.isinf(spec.low) else float(spec.low)
+        high = OPEN_BOUND if spec.high is None or math.isinf(spec.high) else float(spec.high)
+        d.floating_point_range = [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+    elif kind == 'int' and (spec.low is not None or spec.high is not None):
+        low = -(2**63) if spec.low is None else int(spec.low)
+        high = 2**63 - 1 if spec.high is None else int(spec.high)
+        d.integer_range = [IntegerRange(from_value=low, to_value=high, step=1)]
+    if spec.choices is not None:
+        d.additional_constraints = f'one of {list(spec.choices)}'
+    elif spec.length is not None:
+        d.additional_constraints = f'exactly {spec.length} numbers'
+    return d
+
+
+def routh_cross_check(values: Mapping[str, Any]) -> None:
+    """Refuse controller gains that violate Routh for the largest stated stiffness."""
+    gains = Gains(values['gains.md'], values['gains.kv'], values['gains.kp'], values['gains.ki'])
+    check_routh(gains, max(values['environment.stiffness_n_per_m']))
+
+
+def _describe(name: str, value: Any) -> str:
+    return f'{name} = {value!r}'
+
+
+class NodeParameters:
+    """Declare, read and validate a node's parameters; guard live changes.
+
+    Parameters
+    ----------
+    node : Node
+        The node to declare on.
+    node_name : str
+        Its name in the schema ('plant', 'controller', ...).
+    extra_specs : iterable of ParameterSpec
+        Node-local parameters that are not in the shared schema.
+    cross_check : callable or None
+        Called with the full value dict; raises ``ConfigurationError`` for an invalid
+        combination (e.g. `routh_cross_check`).
+
+    Raises
+    ------
+    ConfigurationError
+        When a value given at start-up is missing its type, out of range or inconsistent,
+        or a parameter file names a parameter the node does not declare.
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        node_name: str,
+        extra_specs: Iterable[ParameterSpec] = (),
+        cross_check: CrossCheck | None = None,
+    ) -> None:
+        self._node = node
+        self._node_name = node_name
+        self._schema_specs = {s.name: s for s in node_specs(node_name)}
+        self._extra_specs = {s.name: s for s in extra_specs}
+        self._specs = {**self._schema_specs, **self._extra_specs}
+        self._cross_check = cross_check
+        self._listeners: list[Callable[[dict[str, Any]], None]] = []
+        for spec in self._specs.values():
+            self._declare(spec)
+        self._check_overrides()
+        raw = {name: node.get_parameter(name).value for name in self._specs}
+        self._values = self._validate(raw)
+        self._installed = False
+
+    @property
+    def values(self) -> Mapping[str, Any]:
+        """Read-only snapshot of the validated values in force."""
+        return MappingProxyType(self._values)
+
+    @property
+    def specs(self) -> Mapping[str, ParameterSpec]:
+        """Every declared spec by name."""
+        return MappingProxyType(self._specs)
+
+    def _declare(self, spec: ParameterSpec) -> None:
+        default = list(spec.default) if isinstance(spec.default, list) else spec.default
+        try:
+            self._node.declare_parameter(spec.name, default, descriptor(spec))
+        except InvalidParameterTypeException as exc:
+            given = self._node._parameter_overrides.get(spec.name)
+            shown = given.value if given is not None else '?'
+            raise ConfigurationError(
+                f'parameter {self._node_name}.{spec.name} = {shown!r} has the wrong type; '
+                f'expected {spec.kind} (write floats with a decimal point, e.g. 1.0).'
+            ) from exc
+        except InvalidParameterValueException as exc:
+            raise ConfigurationError(
+                f'parameter {self._node_name}.{spec.name} refused at start-up: {exc}'
+            ) from exc
+        except ParameterException as exc:
+            raise ConfigurationError(
+                f'parameter {self._node_name}.{spec.name} cannot be declared: {exc}'
+            ) from exc
+
+    def _check_overrides(self) -> None:
+        overrides = getattr(self._node, '_parameter_overrides', {})
+        unknown = sorted(
+            name
+            for name in overrides
+            if not self._node.has_parameter(name) and not name.startswith('qos_overrides.')
+        )
+        if unknown:
+            raise ConfigurationError(
+                f'node {self._node_name!r} has no parameter(s) {unknown}; check the spelling '
+                'against config/defaults.yaml.'
+            )
+
+    def _validate(self, raw: Mapping[str, Any]) -> dict[str, Any]:
+        schema_values = {k: v for k, v in raw.items() if k in self._schema_specs}
+        out = validate_node_parameters(self._node_name, schema_values)
+        for name, spec in self._extra_specs.items():
+            out[name] = spec.check(raw[name], self._node_name)
+        if self._cross_check is not None:
+            self._cross_check(out)
+        return out
+
+    def on_change(self, listener: Callable[[dict[str, Any]], None]) -> None:
+        """Call ``listener(changed)`` with {name: value} after each accepted change.
+
+        Installs the validating set-parameters callbacks on first use.
+        """
+        self._listeners.append(listener)
+        self.install()
+
+    def install(self) -> None:
+        """Install the validating on-set and the applying post-set callbacks (once)."""
+        if self._installed:
+            return
+        self._node.add_on_set_parameters_callback(self._on_set)
+        self._node.add_post_set_parameters_callback(self._post_set)
+        self._installed = True
+
+    def check_change(self, params: Iterable[Parameter]) -> str | None:
+        """The reason a change would be refused, or None when it is acceptable."""
+        proposed = dict(self._values)
+        for p in params:
+            if p.name not in self._specs:
+                continue  # not ours (use_sim_time ...): rclpy's descriptors decide
+            spec = self._specs[p.name]
+            try:
+                proposed[p.name] = spec.check(p.value, self._node_name)
+            except ConfigurationError as exc:
+                return f'{exc} The running value {self._values[p.name]!r} stays.'
+        changed = ', '.join(_describe(p.name, p.value) for p in params if p.name in self._specs)
+        try:
+            if self._cross_check is not None:
+                self._cross_check(proposed)
+        except PumaForceError as exc:
+            return f'setting {changed} refused: {exc} The running values stay.'
+        return None
+
+    def _on_set(self, params: list[Parameter]) -> SetParametersResult:
+        reason = self.check_change(params)
+        if reason is not None:
+            self._node.get_logger().warning(reason)
+            return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    def _post_set(self, params: list[Parameter]) -> None:
+        changed: dict[str, Any] = {}
+        for p in params:
+            if p.name in self._specs:
+                changed[p.name] = self._specs[p.name].check(p.value, self._node_name)
+        if not changed:
+            return
+        self._values.update(changed)
+        for listener in self._listeners:
+            listener(changed)
+
+
+class Rejections:
+    """Counts rejected input messages per reason and logs them, throttled.
+
+    Parameters
+    ----------
+    node : Node
+        Whose logger to use.
+    throttle_s : float
+        At most one log line per this many seconds per reason.
+    """
+
+    def __init__(self, node: Node, throttle_s: float = 1.0) -> None:
+        self._node = node
+        self._throttle_s = throttle_s
+        self.counter = RejectionCounter()
+
+    def __call__(self, topic: str, exc: MessageRejectedError) -> None:
+        """Count and log one rejected message of ``topic``."""
+        self.counter.add(exc.reason)
+        self._node.get_logger().warning(
+            f'rejected a message on {topic} ({exc.reason}, {self.counter.counts[exc.reason]} '
+            f'so far): {exc}',
+            throttle_duration_sec=self._throttle_s,
+        )
+
+    def values(self) -> dict[str, int]:
+        """{'rejected_total': n, 'rejected_<reason>': n, ...} for /diagnostics."""
+        out = {'rejected_total': self.counter.total}
+        out.update({f'rejected_{k}': v for k, v in self.counter.counts.items()})
+        return out
+
+
+def use_sim_time_by_default(node: Node) -> None:
+    """Turn ``use_sim_time`` on (the plant's /clock) unless the launch set it explicitly."""
+    if 'use_sim_time' not in getattr(node, '_parameter_overrides', {}):
+        node.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, True)])
+
+
+def steady_timer(node: Node, period_s: float, callback: Callable[[], None]) -> Timer:
+    """A timer on the wall (steady) clock: it runs whether or not /clock is published."""
+    return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
+class Health:
+    """Publishes the node's counters on /diagnostics at 1 Hz wall time.
+
+    Parameters
+    ----------
+    node : Node
+        The node.
+    name : str
+        The status is named '<name>: health'.
+    values : callable
+        Returns {key: value} of the counters at publication time.
+    level : callable or None
+        Returns (level byte, message) of the status; default OK.
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        name: str,
+        values: Callable[[], Mapping[str, object]],
+        level: Callable[[], tuple[bytes, str]] | None = None,
+        period_s: float = 1.0,
+    ) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+        self._node = node
+        self._name = name
+        self._values = values
+        self._level = level or (lambda: (DiagnosticStatus.OK, 'ok'))
+        self.publisher = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.timer = steady_timer(node, period_s, self.publish)
+
+    def publish(self) -> None:
+        """Publish one DiagnosticArray now."""
+        level, message = self._level()
+        ns = self._node.get_clock().now().nanoseconds
+        self.publisher.publish(
+            diagnostic_array_msg(ns, self._name, self._values(), level, message)
+        )
+
+
+def run_node(
+    node_factory: Callable[[], Node],
+    args: list[str] | None = None,
+    done: Callable[[Any], int | None] | None = None,
+) -> int:
+    """Body of a node's ``main``: init, build, spin, shut down; returns the exit status.
+
+    A configuration error at start-up is logged as one line and gives status 2 (no
+    traceback); Ctrl-C and an external shutdown (SIGTERM) give 0; ``done(node)`` returning
+    a status ends the spin with it (the plant's 'scenario complete' gives 0).
+    """
+    rclpy.init(args=args)
+    node: Node | None = None
+    try:
+        try:
+            node = node_factory()
+        except PumaForceError as exc:
+            rclpy.logging.get_logger('puma_force_ros').error(f'invalid configuration: {exc}')
+            return 2
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok():
+            status = done(node) if done is not None else None
+            if status is not None:
+                return status
+            executor.spin_once(timeout_sec=0.1)
+        return 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

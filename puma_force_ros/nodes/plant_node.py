@@ -1,0 +1,344 @@
+"""The plant node: the true arm in contact with the environment, and the owner of /clock.
+
+Topics
+------
+Publishes ``/clock`` (rosgraph_msgs/Clock, t_k), ``/joint_states`` (sensor_msgs/JointState:
+q [rad], qd [rad/s], effort = torque applied over (t_k-1, t_k] [N m], zeros at k = 0) and
+``/contact/wrench`` (WrenchStamped, true F_e [N]) once per tick, all stamped t_k = k T_e,
+reliable keep-last 1000; ``/diagnostics`` (1 Hz wall). Subscribes
+``/effort_controller/commands`` (std_msgs/Float64MultiArray, tau [N m]).
+
+Modes (parameter ``mode``)
+--------------------------
+lockstep
+    Publish tick k, wait for the next command, ``Plant.advance`` by T_e with it, publish
+    k + 1. The run starts once the graph is matched: /joint_states and /contact/wrench have
+    subscribers, /clock has a reliable subscriber (the trajectory node; every discovered
+    /clock subscriber matched), /effort_controller/commands has a publisher, and each of the
+    three published topics has ``wait_for_subscribers`` more subscribers (e.g. a recorder).
+    No command within ``lockstep_timeout_s`` of wall time: an error naming the command's
+    publishers is logged (again after each further timeout) and counted; the plant keeps
+    waiting.
+realtime
+    A wall timer at T_e advances the plant holding the latest command (zero-order hold).
+    Late ticks (no new command since the previous tick) and the command latency (wall time
+    from publishing tick k to the next command) are counted. After ``command_timeout_ticks``
+    ticks without a command the watchdog brakes: it holds the true model's gravity torque
+    (``Puma3Arm.gravload``, the core's only holding torque) until commands return.
+
+After ``duration_s`` (``round(duration_s / T_e)`` ticks, as the offline simulator) the node
+logs 'scenario complete' with the tick count and `done` becomes 0, which ends ``main`` with
+status 0. Commands with non-finite values or wrong lengths are rejected and counted, never
+integrated; saturated ticks are counted (core ``Plant.saturations``).
+
+Parameters
+----------
+The shared ones, ``mode``, ``plant_step_s``, ``integrator``, ``tool_mass_kg``, friction,
+gravity, ``torque_limit_n_m``, ``initial_position_m``, ``command_timeout_ticks``,
+``lockstep_timeout_s`` (all read-only; see config/defaults.yaml) and the node-local
+``wait_for_subscribers`` (int >= 0, default 0). ``use_sim_time`` stays false: the plant
+makes the time.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import WrenchStamped
+import numpy as np
+from rclpy.node import Node
+from rclpy.qos import ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from puma_force_ros.core.model import Puma3Arm
+from puma_force_ros.core.plant import Plant
+from puma_force_ros.core.scenario import build_environment, build_plant_config
+from puma_force_ros.errors import ConfigurationError, PlantDivergedError
+from puma_force_ros.nodes.conversions import (
+    MessageRejectedError,
+    clock_msg,
+    command_array,
+    joint_state_msg,
+    tick_ns,
+    wrench_msg,
+)
+from puma_force_ros.nodes.node_parameters import (
+    LOOP_QOS,
+    Health,
+    NodeParameters,
+    Rejections,
+    run_node,
+    steady_timer,
+)
+from puma_force_ros.parameters import ParameterSpec
+
+__all__ = ['WAIT_FOR_SUBSCRIBERS', 'PlantNode', 'main']
+
+#: Node-local parameter (not in puma_force_ros.parameters.SCHEMA).
+WAIT_FOR_SUBSCRIBERS = ParameterSpec(
+    'wait_for_subscribers', 0,
+    'Lockstep/realtime start: subscribers each of /clock, /joint_states and /contact/wrench '
+    "must have beyond the graph's own (e.g. 1 for a recorder).",
+    low=0, high=1000,
+)
+
+
+def _check_periods(values: Any) -> None:
+    te, h = values['control_period_s'], values['plant_step_s']
+    ratio = te / h
+    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+        raise ConfigurationError(
+            f'control_period_s ({te} s) must be a whole multiple of plant_step_s ({h} s).'
+        )
+
+
+class PlantNode(Node):
+    """The true plant, stepped in lockstep or on the wall clock (see the module docstring)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('plant', **kwargs)
+        self.params = NodeParameters(
+            self, 'plant', extra_specs=(WAIT_FOR_SUBSCRIBERS,), cross_check=_check_periods
+        )
+        v = self.params.values
+        self.mode: str = v['mode']
+        self._period_s: float = v['control_period_s']
+        self.ticks: int = int(round(v['duration_s'] / self._period_s))
+        self._extra_subscribers: int = v['wait_for_subscribers']
+        self._command_timeout_ticks: int = v['command_timeout_ticks']
+        self._lockstep_timeout_s: float = v['lockstep_timeout_s']
+        config = build_plant_config(v)
+        try:
+            q0 = Puma3Arm(config.arm).ikine(np.asarray(v['initial_position_m']))
+        except ValueError as exc:
+            raise ConfigurationError(f'parameter plant.initial_position_m: {exc}') from exc
+        self.plant = Plant(config, build_environment(v), q0)
+
+        self.rejections = Rejections(self)
+        self.tick = 0  # index of the last published state
+        self.started = False
+        self.done: int | None = None
+        self._effort = np.zeros(3)  # torque applied over the previous period
+        self._waiting_since: float | None = None  # lockstep: wall time state k went out
+        self._published_at: float | None = None
+        self._new_command: np.ndarray | None = None  # realtime: received since last tick
+        self._held = np.zeros(3)
+        self._ticks_without_command = 0
+        self.braking = False
+        self.commands = 0
+        self.unexpected_commands = 0
+        self.late_ticks = 0
+        self.watchdog_trips = 0
+        self.lockstep_stalls = 0
+        self.latency_last_s = float('nan')
+        self.latency_max_s = 0.0
+        self._latency_sum_s = 0.0
+        self._latency_count = 0
+
+        self.clock_publisher = self.create_publisher(Clock, '/clock', LOOP_QOS)
+        self.joint_publisher = self.create_publisher(JointState, '/joint_states', LOOP_QOS)
+        self.contact_publisher = self.create_publisher(
+            WrenchStamped, '/contact/wrench', LOOP_QOS
+        )
+        self.command_subscription = self.create_subscription(
+            Float64MultiArray, '/effort_controller/commands', self.on_command, LOOP_QOS
+        )
+        self._gate = steady_timer(self, 0.02, self._start_when_matched)
+        self._loop_timer = None
+        self._watchdog = None
+        self.health = Health(self, 'plant', self._health_values, self._health_level)
+
+    # ------------------------------------------------------------------ start
+
+    def graph_ready(self) -> bool:
+        """Whether every endpoint the run needs is matched (see the module docstring)."""
+        extra = self._extra_subscribers
+        if self.command_subscription.get_publisher_count() < 1:
+            return False
+        for publisher, topic in (
+            (self.joint_publisher, '/joint_states'),
+            (self.contact_publisher, '/contact/wrench'),
+        ):
+            matched = publisher.get_subscription_count()
+            if matched < 1 + extra or matched < self.count_subscribers(topic):
+                return False
+        infos = self.get_subscriptions_info_by_topic('/clock')
+        reliable = [i for i in infos if i.qos_profile.reliability == ReliabilityPolicy.RELIABLE]
+        matched = self.clock_publisher.get_subscription_count()
+        return len(reliable) >= 1 + extra and matched >= len(infos)
+
+    def _start_when_matched(self) -> None:
+        if self.started or not self.graph_ready():
+            return
+        self._gate.cancel()
+        self.started = True
+        self.get_logger().info(
+            f'graph matched; {self.mode} run of {self.ticks} ticks of {self._period_s} s.'
+        )
+        if self.ticks == 0:
+            self._complete()
+            return
+        if self.mode == 'lockstep':
+            self._watchdog = steady_timer(self, 0.1, self._check_lockstep_timeout)
+            self._publish_state()
+        else:
+            self._publish_state()
+            self._loop_timer = steady_timer(self, self._period_s, self._realtime_tick)
+
+    # ------------------------------------------------------------------ ticks
+
+    def _publish_state(self) -> None:
+        ns = tick_ns(self.tick, self._period_s)
+        contact = self.plant.contact()
+        self.clock_publisher.publish(clock_msg(ns))
+        self.joint_publisher.publish(
+            joint_state_msg(ns, self.plant.q, self.plant.qd, self._effort)
+        )
+        self.contact_publisher.publish(wrench_msg(ns, contact.force))
+        self._published_at = time.monotonic()
+        self._waiting_since = self._published_at
+
+    def _advance(self, tau: np.ndarray) -> bool:
+        """Integrate one period holding ``tau``; False when the run had to stop."""
+        try:
+            self._effort = self.plant.advance(tau, self._period_s)
+        except PlantDivergedError as exc:
+            self.get_logger().error(f'plant diverged at tick {self.tick}: {exc}')
+            self._finish(1)
+            return False
+        self.tick += 1
+        if self.tick >= self.ticks:
+            self._complete()
+            return False
+        return True
+
+    def _complete(self) -> None:
+        self.get_logger().info(
+            f'scenario complete: {self.ticks} ticks ({self.ticks * self._period_s:g} s '
+            f'simulated), {self.plant.saturations} saturated, {self.late_ticks} late, '
+            f'{self.rejections.counter.total} commands rejected.'
+        )
+        self._finish(0)
+
+    def _finish(self, status: int) -> None:
+        self._waiting_since = None
+        for timer in (self._loop_timer, self._watchdog):
+            if timer is not None:
+                timer.cancel()
+        self.health.publish()
+        self.done = status
+
+    def on_command(self, msg: Float64MultiArray) -> None:
+        """Lockstep: integrate on the command of tick k; realtime: keep it for the next tick."""
+        try:
+            tau = command_array(msg)
+        except MessageRejectedError as exc:
+            self.rejections('/effort_controller/commands', exc)
+            return
+        if not self.started or self.done is not None:
+            self.unexpected_commands += 1
+            return
+        self.commands += 1
+        if self._published_at is not None:
+            self._record_latency(time.monotonic() - self._published_at)
+            self._published_at = None
+        if self.mode == 'lockstep':
+            if self._waiting_since is None:
+                self.unexpected_commands += 1
+                return
+            self._waiting_since = None
+            if self._advance(tau):
+                self._publish_state()
+        else:
+            self._new_command = tau
+
+    def _realtime_tick(self) -> None:
+        if self.done is not None:
+            return
+        if self._new_command is not None:
+            self._held = self._new_command
+            self._new_command = None
+            self._ticks_without_command = 0
+            if self.braking:
+                self.braking = False
+                self.get_logger().info(f'commands back at tick {self.tick}; watchdog released.')
+        else:
+            self.late_ticks += 1
+            self._ticks_without_command += 1
+            if self._ticks_without_command > self._command_timeout_ticks and not self.braking:
+                self.braking = True
+                self.watchdog_trips += 1
+                self.get_logger().error(
+                    f'no command for {self._ticks_without_command} ticks (> '
+                    f'command_timeout_ticks = {self._command_timeout_ticks}) at tick '
+                    f'{self.tick}: braking (holding the gravity torque).'
+                )
+        tau = self.plant.arm.gravload(self.plant.q) if self.braking else self._held
+        if self._advance(tau):
+            self._publish_state()
+
+    def _check_lockstep_timeout(self) -> None:
+        since = self._waiting_since
+        if since is None or time.monotonic() - since < self._lockstep_timeout_s:
+            return
+        self.lockstep_stalls += 1
+        self._waiting_since = time.monotonic()  # report again after another timeout
+        publishers = [
+            f'{i.node_namespace.rstrip("/")}/{i.node_name}'
+            for i in self.get_publishers_info_by_topic('/effort_controller/commands')
+        ]
+        who = f'the controller ({", ".join(publishers)})' if publishers else (
+            'the controller (no node publishes /effort_controller/commands)')
+        self.get_logger().error(
+            f'lockstep stalled: no command from {who} within lockstep_timeout_s = '
+            f'{self._lockstep_timeout_s:g} s after tick {self.tick}; still waiting.'
+        )
+
+    def _record_latency(self, latency_s: float) -> None:
+        self.latency_last_s = latency_s
+        self.latency_max_s = max(self.latency_max_s, latency_s)
+        self._latency_sum_s += latency_s
+        self._latency_count += 1
+
+    # ------------------------------------------------------------------ health
+
+    def _health_values(self) -> dict[str, object]:
+        mean = self._latency_sum_s / self._latency_count if self._latency_count else 0.0
+        return {
+            'mode': self.mode,
+            'tick': self.tick,
+            'ticks_total': self.ticks,
+            'commands': self.commands,
+            'unexpected_commands': self.unexpected_commands,
+            'saturations': self.plant.saturations,
+            'late_ticks': self.late_ticks,
+            'watchdog_trips': self.watchdog_trips,
+            'braking': self.braking,
+            'lockstep_stalls': self.lockstep_stalls,
+            'command_latency_last_ms': 1e3 * self.latency_last_s,
+            'command_latency_mean_ms': 1e3 * mean,
+            'command_latency_max_ms': 1e3 * self.latency_max_s,
+            **self.rejections.values(),
+        }
+
+    def _health_level(self) -> tuple[bytes, str]:
+        if self.braking:
+            return DiagnosticStatus.ERROR, 'watchdog: braking, no commands'
+        if self.lockstep_stalls and self._waiting_since is not None:
+            return DiagnosticStatus.WARN, 'lockstep: waiting for the controller'
+        if not self.started:
+            return DiagnosticStatus.OK, 'waiting for the graph'
+        return DiagnosticStatus.OK, 'running' if self.done is None else 'scenario complete'
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``plant``: returns 0 when the scenario is complete."""
+    return run_node(PlantNode, args, done=lambda node: node.done)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,114 @@
+"""The trajectory node: the reference X_d, Xdot_d, Xddot_d and F_d for each control tick.
+
+Topics
+------
+Subscribes ``/clock`` (rosgraph_msgs/Clock, reliable, every tick t_k of the plant).
+Publishes ``/reference/trajectory`` (trajectory_msgs/MultiDOFJointTrajectory: one point,
+X_d [m], Xdot_d [m/s], Xddot_d [m/s^2]) and ``/reference/wrench`` (WrenchStamped, F_d [N]),
+both stamped t_k, frame ``base_link``; ``/diagnostics`` (1 Hz wall).
+
+One sample of the core ``Reference.sample(k T_e)`` per tick; a repeated or backwards clock
+and a clock off the tick grid are ignored (counted as rejections).
+
+The /clock subscription is created only once both reference topics have a subscriber, so a
+lockstep plant that sees this node's reliable /clock subscription knows the path is matched.
+
+Parameters
+----------
+The shared ones and ``path.*``, ``force.*`` (read-only; see config/defaults.yaml).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from geometry_msgs.msg import WrenchStamped
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from puma_force_ros.core.scenario import build_reference
+from puma_force_ros.nodes.conversions import (
+    MessageRejectedError,
+    StampGuard,
+    clock_ns,
+    reference_msgs,
+)
+from puma_force_ros.nodes.node_parameters import (
+    LOOP_QOS,
+    Health,
+    NodeParameters,
+    Rejections,
+    run_node,
+    steady_timer,
+    use_sim_time_by_default,
+)
+
+__all__ = ['TrajectoryNode', 'main']
+
+#: /clock is the present: any forward jump is accepted.
+_NO_HORIZON_NS = 2**62
+
+
+class TrajectoryNode(Node):
+    """Answers each /clock tick with the reference of that tick (see the module docstring)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('trajectory', **kwargs)
+        use_sim_time_by_default(self)
+        self.params = NodeParameters(self, 'trajectory')
+        self._period_s = self.params.values['control_period_s']
+        self.reference = build_reference(self.params.values)
+        self.guard = StampGuard(self._period_s, _NO_HORIZON_NS, '/clock')
+        self.rejections = Rejections(self)
+        self.received = 0
+        self.published = 0
+        self.trajectory_publisher = self.create_publisher(
+            MultiDOFJointTrajectory, '/reference/trajectory', LOOP_QOS
+        )
+        self.wrench_publisher = self.create_publisher(
+            WrenchStamped, '/reference/wrench', LOOP_QOS
+        )
+        self.subscription = None
+        self._gate = steady_timer(self, 0.02, self._open_when_matched)
+        self.health = Health(self, 'trajectory', self._health_values)
+
+    def _open_when_matched(self) -> None:
+        if (
+            self.trajectory_publisher.get_subscription_count() < 1
+            or self.wrench_publisher.get_subscription_count() < 1
+        ):
+            return
+        self._gate.cancel()
+        self.subscription = self.create_subscription(Clock, '/clock', self.on_clock, LOOP_QOS)
+
+    def on_clock(self, msg: Clock) -> None:
+        """Publish the reference of tick k when /clock reaches t_k."""
+        self.received += 1
+        try:
+            ns = clock_ns(msg)
+            k = self.guard.check(ns, 0)
+        except MessageRejectedError as exc:
+            self.rejections('/clock', exc)
+            return
+        self.guard.accept(ns)
+        trajectory, wrench = reference_msgs(ns, self.reference.sample(k * self._period_s))
+        self.trajectory_publisher.publish(trajectory)
+        self.wrench_publisher.publish(wrench)
+        self.published += 1
+
+    def _health_values(self) -> dict[str, object]:
+        return {
+            'received': self.received,
+            'published': self.published,
+            **self.rejections.values(),
+        }
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``trajectory``."""
+    return run_node(TrajectoryNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
