@@ -16,6 +16,7 @@ recovers t_k = k T_e exactly as the offline simulator computes it.
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
+import importlib
 import math
 
 from builtin_interfaces.msg import Duration, Time
@@ -57,6 +58,7 @@ __all__ = [
     'finite_vector3',
     'joint_state_arrays',
     'joint_state_msg',
+    'message_class',
     'ns_to_stamp',
     'reference_msgs',
     'reference_sample',
@@ -120,6 +122,12 @@ REJECTION_REASONS: tuple[str, ...] = (
 )
 
 _NS = 1_000_000_000
+
+
+def message_class(type_name: str) -> type:
+    """The Python class of a message type 'pkg/msg/Type' (e.g. a value of `TOPICS`)."""
+    package, kind, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{package}.{kind}'), name)
 
 
 class MessageRejectedError(PumaForceError, ValueError):

@@ -1,0 +1,158 @@
+"""Invariant 1: the four nodes in lockstep reproduce the offline simulator sample for sample.
+
+The plant, ft_sensor, trajectory and controller nodes run in ONE process on ONE
+SingleThreadedExecutor (own context, private domain id) on a short scenario, built from the
+same parameter dicts as ``core.simulator.simulate``; a probe node records every published
+sample, which must equal the offline run exactly (the same core calls on the same float64
+numbers; rtol = 0, atol = 1e-12 allows nothing but round-off).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+from ros_helpers import spin_until
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(90)]
+
+CASES = [
+    ('wall_step', 0.3, 'classical'),
+    ('wall_step', 0.3, 'neural'),
+    ('tilted_circle_robust', 0.5, 'classical'),
+    ('tilted_circle_robust', 0.5, 'neural'),
+]
+
+
+def scenario_dicts(name: str, duration_s: float, kind: str) -> dict[str, dict[str, Any]]:
+    """Every node's validated parameters of a shipped scenario, shortened."""
+    from puma_force_ros.parameters import scenario_parameters
+
+    params = scenario_parameters(name)
+    for values in params.values():
+        values['duration_s'] = duration_s
+    params['controller']['kind'] = kind
+    return params
+
+
+def overrides(values: dict[str, Any]) -> list[Any]:
+    """``parameter_overrides`` for a node from its parameter dict."""
+    from rclpy.parameter import Parameter
+
+    return [Parameter(name, value=value) for name, value in values.items()]
+
+
+def build_graph(
+    context: Any, params: dict[str, dict[str, Any]], wait_for_subscribers: int = 0
+) -> list[Any]:
+    """The four nodes of the graph on ``context`` (the plant waiting for extra readers)."""
+    params = {**params, 'plant': {**params['plant'], 'wait_for_subscribers': wait_for_subscribers}}
+    from puma_force_ros.nodes.controller_node import ControllerNode
+    from puma_force_ros.nodes.ft_sensor_node import FtSensorNode
+    from puma_force_ros.nodes.plant_node import PlantNode
+    from puma_force_ros.nodes.trajectory_node import TrajectoryNode
+
+    return [
+        cls(context=context, parameter_overrides=overrides(params[name]))
+        for cls, name in (
+            (PlantNode, 'plant'),
+            (FtSensorNode, 'ft_sensor'),
+            (TrajectoryNode, 'trajectory'),
+            (ControllerNode, 'controller'),
+        )
+    ]
+
+
+def spin_for(executor: Any, seconds: float) -> None:
+    """Spin for a fixed wall time (only to catch messages that must NOT arrive)."""
+    import time
+
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.02)
+
+
+class Probe:
+    """Records every message of the graph's loop topics."""
+
+    def __init__(self, context: Any) -> None:
+        import rclpy
+
+        from puma_force_ros.nodes.conversions import TOPICS, message_class
+        from puma_force_ros.nodes.node_parameters import LOOP_QOS
+
+        self.node = rclpy.create_node('probe', context=context)
+        self.messages: dict[str, list[Any]] = {}
+        for topic, type_name in TOPICS.items():
+            if topic == '/diagnostics':
+                continue
+            self.messages[topic] = []
+            self.node.create_subscription(
+                message_class(type_name), topic, self.messages[topic].append, LOOP_QOS
+            )
+
+    def count(self, topic: str) -> int:
+        return len(self.messages[topic])
+
+
+@pytest.mark.parametrize(('scenario', 'duration_s', 'kind'), CASES)
+def test_lockstep_graph_equals_offline_simulation(
+    ros_context: Any, executor: Any, scenario: str, duration_s: float, kind: str
+) -> None:
+    from puma_force_ros.core.scenario import build_scenario
+    from puma_force_ros.core.simulator import simulate
+    from puma_force_ros.nodes import conversions as conv
+
+    params = scenario_dicts(scenario, duration_s, kind)
+    offline = simulate(build_scenario(params))
+    n = len(offline.t)
+    te = params['plant']['control_period_s']
+
+    probe = Probe(ros_context)
+    # The probe must be matched too before tick 0, or it misses the first samples.
+    nodes = build_graph(ros_context, params, wait_for_subscribers=1)
+    plant = nodes[0]
+    for node in (*nodes, probe.node):
+        executor.add_node(node)
+
+    spin_until(executor, lambda: plant.started, 30.0, message='the graph never matched')
+    spin_until(executor, lambda: plant.done is not None, 60.0,
+               message=lambda: f'plant stopped at tick {plant.tick} of {n}')
+    assert plant.done == 0
+    assert plant.tick == n
+    spin_until(executor, lambda: all(probe.count(t) >= n for t in probe.messages), 10.0,
+               message=lambda: str({t: probe.count(t) for t in probe.messages}))
+    spin_for(executor, 0.2)  # any extra (duplicate) sample would arrive now
+    for topic in probe.messages:
+        assert probe.count(topic) == n, topic
+
+    m = probe.messages
+    stamps = [conv.tick_ns(k, te) for k in range(n)]
+    assert [conv.clock_ns(msg) for msg in m['/clock']] == stamps
+    for topic in m:
+        if topic not in ('/clock', '/effort_controller/commands'):
+            assert [conv.stamp_ns(msg) for msg in m[topic]] == stamps, topic
+
+    def close(actual: Any, desired: np.ndarray) -> None:
+        np.testing.assert_allclose(np.asarray(actual), desired, rtol=0, atol=1e-12)
+
+    joints = [conv.joint_state_arrays(msg) for msg in m['/joint_states']]
+    close([j[0] for j in joints], offline.q)
+    close([j[1] for j in joints], offline.qd)
+    close([j[2] for j in joints], np.vstack([np.zeros(3), offline.tau[:-1]]))
+    close([conv.wrench_force(msg) for msg in m['/contact/wrench']], offline.f_e)
+    close([conv.wrench_force(msg) for msg in m['/ft_sensor/wrench']], offline.f_meas)
+    refs = [conv.reference_sample(a, b, te)
+            for a, b in zip(m['/reference/trajectory'], m['/reference/wrench'])]
+    close([r.x_d for r in refs], offline.x_d)
+    close([r.xd_d for r in refs], offline.xd_d)
+    close([r.xdd_d for r in refs], offline.xdd_d)
+    close([r.f_d for r in refs], offline.f_d)
+    close([conv.command_array(msg) for msg in m['/effort_controller/commands']], offline.tau)
+    for topic, field in conv.CONTROLLER_SIGNALS.items():
+        close([conv.vector3_array(msg) for msg in m[topic]], offline.signals[field])
+
+    assert plant.plant.saturations == offline.saturations
+    for node in nodes:
+        assert node.rejections.counter.total == 0, node.get_name()
