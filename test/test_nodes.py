@@ -1,0 +1,463 @@
+"""Each node alone, in its own context and domain: outputs equal the core's; parameters.
+
+A driver node on the same context feeds the node's inputs through real topics and records its
+outputs; expected values come from the same core objects built from the same parameters.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import subprocess
+import sys
+from typing import Any
+
+import numpy as np
+import pytest
+from ros_helpers import spin_until
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(60)]
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def params_of(scenario: str, duration_s: float) -> dict[str, dict[str, Any]]:
+    from puma_force_ros.parameters import scenario_parameters
+
+    params = scenario_parameters(scenario)
+    for values in params.values():
+        values['duration_s'] = duration_s
+    return params
+
+
+def overrides(values: dict[str, Any]) -> list[Any]:
+    from rclpy.parameter import Parameter
+
+    return [Parameter(name, value=value) for name, value in values.items()]
+
+
+class Driver:
+    """Publishes to and records from the node under test."""
+
+    def __init__(self, context: Any) -> None:
+        import rclpy
+
+        self.node = rclpy.create_node('driver', context=context)
+        self.received: dict[str, list[Any]] = {}
+        self.publishers: dict[str, Any] = {}
+
+    def listen(self, topic: str, msg_type: type) -> list[Any]:
+        from puma_force_ros.nodes.node_parameters import LOOP_QOS
+
+        self.received[topic] = []
+        self.node.create_subscription(msg_type, topic, self.received[topic].append, LOOP_QOS)
+        return self.received[topic]
+
+    def talk(self, topic: str, msg_type: type) -> Any:
+        from puma_force_ros.nodes.node_parameters import LOOP_QOS
+
+        self.publishers[topic] = self.node.create_publisher(msg_type, topic, LOOP_QOS)
+        return self.publishers[topic]
+
+
+def add(executor: Any, *nodes: Any) -> None:
+    for node in nodes:
+        executor.add_node(node)
+
+
+# ------------------------------------------------------------------------ ft_sensor
+
+
+def test_ft_sensor_measures_like_the_core_and_rejects_bad_input(
+    ros_context: Any, executor: Any
+) -> None:
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import WrenchStamped
+
+    from puma_force_ros.core.scenario import build_sensor_config
+    from puma_force_ros.core.sensor import FtSensorModel
+    from puma_force_ros.nodes import conversions as conv
+    from puma_force_ros.nodes.ft_sensor_node import FtSensorNode
+
+    values = params_of('wall_step', 1.0)['ft_sensor']
+    values.update(bias_n=[0.1, -0.2, 0.3], noise_std_n=0.5, lowpass_hz=20.0, delay_samples=2,
+                  seed=7)
+    node = FtSensorNode(context=ros_context, parameter_overrides=overrides(values))
+    driver = Driver(ros_context)
+    out = driver.listen('/ft_sensor/wrench', WrenchStamped)
+    diagnostics = driver.listen('/diagnostics', DiagnosticArray)
+    pub = driver.talk('/contact/wrench', WrenchStamped)
+    add(executor, node, driver.node)
+    spin_until(executor, lambda: pub.get_subscription_count() >= 1, 20.0)
+
+    te = values['control_period_s']
+    rng = np.random.default_rng(3)
+    forces = rng.normal(0.0, 10.0, (20, 3))
+    bad = 0
+    for k, f in enumerate(forces):
+        pub.publish(conv.wrench_msg(conv.tick_ns(k, te), f))
+        if k % 5 == 1:  # a NaN, a wrong frame, a repeat: all refused
+            nan = conv.wrench_msg(conv.tick_ns(k + 1, te), f)
+            nan.wrench.force.y = float('nan')
+            pub.publish(nan)
+            pub.publish(conv.wrench_msg(conv.tick_ns(k + 1, te), f, frame_id='tool0'))
+            pub.publish(conv.wrench_msg(conv.tick_ns(k, te), f))
+            bad += 3
+    spin_until(executor, lambda: len(out) >= 20, 10.0, message=lambda: f'{len(out)} of 20')
+    model = FtSensorModel(build_sensor_config(node.params.values))
+    expected = np.array([model.measure(f) for f in forces])
+    np.testing.assert_allclose([conv.wrench_force(m) for m in out], expected, rtol=0, atol=0)
+    assert [conv.stamp_ns(m) for m in out] == [conv.tick_ns(k, te) for k in range(20)]
+    counts = node.rejections.counter.counts
+    assert (counts['non_finite'], counts['wrong_frame'], counts['duplicate_stamp']) == (4, 4, 4)
+    assert node.rejections.counter.total == bad
+
+    spin_until(executor, lambda: len(diagnostics) >= 1, 5.0)
+    status = diagnostics[-1].status[0]
+    assert status.name == 'ft_sensor: health'
+    kv = {v.key: v.value for v in status.values}
+    assert kv['rejected_total'] == str(bad)
+
+
+# ------------------------------------------------------------------------ trajectory
+
+
+def test_trajectory_answers_each_tick_once(ros_context: Any, executor: Any) -> None:
+    from geometry_msgs.msg import WrenchStamped
+    from rosgraph_msgs.msg import Clock
+    from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+    from puma_force_ros.core.scenario import build_reference
+    from puma_force_ros.nodes import conversions as conv
+    from puma_force_ros.nodes.trajectory_node import TrajectoryNode
+
+    values = params_of('tilted_circle', 1.0)['trajectory']
+    node = TrajectoryNode(context=ros_context, parameter_overrides=overrides(values))
+    driver = Driver(ros_context)
+    traj = driver.listen('/reference/trajectory', MultiDOFJointTrajectory)
+    wrench = driver.listen('/reference/wrench', WrenchStamped)
+    pub = driver.talk('/clock', Clock)
+    add(executor, node, driver.node)
+    spin_until(executor, lambda: pub.get_subscription_count() >= 2, 20.0)  # node + its clock
+    te = values['control_period_s']
+    for k in range(15):
+        pub.publish(conv.clock_msg(conv.tick_ns(k, te)))
+        pub.publish(conv.clock_msg(conv.tick_ns(k, te)))  # repeated: ignored
+        if k > 2:
+            pub.publish(conv.clock_msg(conv.tick_ns(k - 2, te)))  # backwards: ignored
+    pub.publish(conv.clock_msg(conv.tick_ns(15, te) + 1_000_000))  # off the grid: ignored
+    spin_until(executor, lambda: len(traj) >= 15 and len(wrench) >= 15, 10.0)
+    spin_until(executor, lambda: node.received >= 15 * 2 + 12 + 1, 10.0)
+    assert len(traj) == len(wrench) == 15
+    reference = build_reference(values)
+    for k, (a, b) in enumerate(zip(traj, wrench)):
+        got = conv.reference_sample(a, b, te)
+        want = reference.sample(k * te)
+        for name in ('x_d', 'xd_d', 'xdd_d', 'f_d'):
+            np.testing.assert_array_equal(getattr(got, name), getattr(want, name))
+        assert a.header.frame_id == 'base_link'
+    counts = node.rejections.counter.counts
+    assert counts['duplicate_stamp'] == 15
+    assert counts['past_stamp'] == 12
+    assert counts['off_grid_stamp'] == 1
+
+
+# ------------------------------------------------------------------------ controller
+
+
+def _controller_rig(ros_context: Any, executor: Any, values: dict[str, Any]) -> Any:
+    from geometry_msgs.msg import WrenchStamped
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+    from puma_force_ros.nodes.controller_node import ControllerNode
+
+    node = ControllerNode(context=ros_context, parameter_overrides=overrides(values))
+    driver = Driver(ros_context)
+    driver.listen('/effort_controller/commands', Float64MultiArray)
+    pubs = {
+        '/joint_states': driver.talk('/joint_states', JointState),
+        '/ft_sensor/wrench': driver.talk('/ft_sensor/wrench', WrenchStamped),
+        '/reference/trajectory': driver.talk('/reference/trajectory', MultiDOFJointTrajectory),
+        '/reference/wrench': driver.talk('/reference/wrench', WrenchStamped),
+    }
+    add(executor, node, driver.node)
+    spin_until(executor, lambda: all(p.get_subscription_count() >= 1 for p in pubs.values()),
+               20.0)
+    return node, driver, pubs
+
+
+def _publish_tick(pubs: dict[str, Any], ns: int, offline: Any, k: int) -> None:
+    from puma_force_ros.core.reference import ReferenceSample
+    from puma_force_ros.nodes import conversions as conv
+
+    sample = ReferenceSample(ns * 1e-9, offline.x_d[k], offline.xd_d[k], offline.xdd_d[k],
+                             offline.f_d[k])
+    traj, wrench = conv.reference_msgs(ns, sample)
+    msgs = [
+        ('/reference/wrench', wrench),
+        ('/ft_sensor/wrench', conv.wrench_msg(ns, offline.f_meas[k])),
+        ('/joint_states', conv.joint_state_msg(ns, offline.q[k], offline.qd[k])),
+        ('/reference/trajectory', traj),
+    ]
+    for i in range(4):  # a different arrival order every tick
+        topic, msg = msgs[(i + k) % 4]
+        pubs[topic].publish(msg)
+
+
+@pytest.mark.parametrize('kind', ['classical', 'neural'])
+def test_controller_steps_like_the_core(ros_context: Any, executor: Any, kind: str) -> None:
+    from puma_force_ros.core.scenario import build_scenario
+    from puma_force_ros.core.simulator import simulate
+    from puma_force_ros.nodes import conversions as conv
+
+    params = params_of('tilted_circle', 0.2)
+    params['controller']['kind'] = kind
+    offline = simulate(build_scenario(params))
+    node, driver, pubs = _controller_rig(ros_context, executor, params['controller'])
+    te = params['controller']['control_period_s']
+    n = len(offline.t)
+    for k in range(n):
+        _publish_tick(pubs, conv.tick_ns(k, te), offline, k)
+    commands = driver.received['/effort_controller/commands']
+    spin_until(executor, lambda: len(commands) >= n, 15.0,
+               message=lambda: f'{len(commands)} of {n}')
+    np.testing.assert_allclose([conv.command_array(m) for m in commands], offline.tau,
+                               rtol=0, atol=1e-12)
+    assert node.steps == n
+    assert node.rejections.counter.total == 0
+
+
+def test_controller_gains_change_live_with_routh_check(ros_context: Any, executor: Any) -> None:
+    from rclpy.parameter import Parameter
+
+    values = params_of('wall_step', 0.2)['controller']
+    node, _, _ = _controller_rig(ros_context, executor, values)
+
+    ok = node.set_parameters([Parameter('gains.kv', value=80.0)])[0]
+    assert ok.successful, ok.reason
+    assert node.params.values['gains.kv'] == 80.0
+    assert node.controller.config.gains.kv == 80.0
+    assert node.gain_updates == 1
+
+    # k_v / (m_d k_i) = 80 / 0.01 = 8000 N/m < k_e = 1e4 N/m: unstable, refused.
+    bad = node.set_parameters([Parameter('gains.ki', value=0.01)])[0]
+    assert not bad.successful
+    assert 'gains.ki' in bad.reason and 'Routh' in bad.reason and '0.01' in bad.reason
+    assert node.get_parameter('gains.ki').value == values['gains.ki']
+    assert node.controller.config.gains.ki == values['gains.ki']
+
+    out_of_range = node.set_parameters([Parameter('gains.kv', value=-5.0)])[0]
+    assert not out_of_range.successful
+    assert 'gains.kv' in out_of_range.reason and '-5.0' in out_of_range.reason
+    assert node.controller.config.gains.kv == 80.0
+
+    nan = node.set_parameters([Parameter('gains.kp', value=float('nan'))])[0]
+    assert not nan.successful and 'gains.kp' in nan.reason
+
+    read_only = node.set_parameters([Parameter('kind', value='classical')])[0]
+    assert not read_only.successful and 'kind' in read_only.reason
+    assert node.gain_updates == 1
+
+
+def test_controller_stale_inputs_stop_then_resume(ros_context: Any, executor: Any) -> None:
+    from puma_force_ros.core.scenario import build_scenario
+    from puma_force_ros.core.simulator import simulate
+    from puma_force_ros.nodes import conversions as conv
+
+    params = params_of('wall_step', 0.3)
+    params['controller']['stale_ticks'] = 5
+    offline = simulate(build_scenario(params))
+    node, driver, pubs = _controller_rig(ros_context, executor, params['controller'])
+    te = params['controller']['control_period_s']
+    commands = driver.received['/effort_controller/commands']
+    for k in range(3):
+        _publish_tick(pubs, conv.tick_ns(k, te), offline, k)
+    spin_until(executor, lambda: len(commands) >= 3, 10.0)
+    for k in range(3, 15):  # the force sensor goes silent
+        ns = conv.tick_ns(k, te)
+        pubs['/joint_states'].publish(conv.joint_state_msg(ns, offline.q[k], offline.qd[k]))
+    spin_until(executor, lambda: node.stale, 10.0)
+    assert node.stale_trips == 1
+    assert len(commands) == 3
+    for k in range(15, 18):
+        _publish_tick(pubs, conv.tick_ns(k, te), offline, k)
+    spin_until(executor, lambda: len(commands) >= 6, 10.0)
+    assert not node.stale and node.resumes == 1
+    assert all(np.isfinite(conv.command_array(m)).all() for m in commands)
+
+
+# ------------------------------------------------------------------------ plant
+
+
+def _plant_rig(ros_context: Any, executor: Any, values: dict[str, Any]) -> Any:
+    from geometry_msgs.msg import WrenchStamped
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from puma_force_ros.nodes.plant_node import PlantNode
+
+    node = PlantNode(context=ros_context, parameter_overrides=overrides(values))
+    driver = Driver(ros_context)
+    driver.listen('/clock', Clock)
+    driver.listen('/contact/wrench', WrenchStamped)
+    joints = driver.listen('/joint_states', JointState)
+    pub = driver.talk('/effort_controller/commands', Float64MultiArray)
+    add(executor, node, driver.node)
+    return node, driver, joints, pub
+
+
+def _core_plant(values: dict[str, Any]) -> Any:
+    from puma_force_ros.core.model import Puma3Arm
+    from puma_force_ros.core.plant import Plant
+    from puma_force_ros.core.scenario import build_environment, build_plant_config
+
+    config = build_plant_config(values)
+    q0 = Puma3Arm(config.arm).ikine(np.asarray(values['initial_position_m']))
+    return Plant(config, build_environment(values), q0)
+
+
+def test_plant_lockstep_integrates_like_the_core(ros_context: Any, executor: Any) -> None:
+    from puma_force_ros.nodes import conversions as conv
+
+    values = params_of('wall_step', 0.1)['plant']
+    node, driver, joints, pub = _plant_rig(ros_context, executor, values)
+    core = _core_plant(values)
+    torques = [core.arm.gravload(core.q) + np.array([0.0, 2.0 * np.sin(k), 1.0])
+               for k in range(node.ticks)]
+    answered = 0
+
+    def answer_each_state() -> bool:
+        nonlocal answered
+        while answered < len(joints):  # one command per published state, in order
+            pub.publish(conv.command_msg(torques[answered]))
+            answered += 1
+        return node.done is not None
+
+    spin_until(executor, answer_each_state, 30.0)
+    te = values['control_period_s']
+    assert node.done == 0 and node.tick == node.ticks == 20
+    assert len(joints) == 20
+    effort = np.zeros(3)
+    for k, msg in enumerate(joints):
+        q, qd, e = conv.joint_state_arrays(msg)
+        assert conv.stamp_ns(msg) == conv.tick_ns(k, te)
+        np.testing.assert_array_equal(q, core.q)
+        np.testing.assert_array_equal(qd, core.qd)
+        np.testing.assert_array_equal(e, effort)
+        force = conv.wrench_force(driver.received['/contact/wrench'][k])
+        np.testing.assert_array_equal(force, core.contact().force)
+        effort = core.advance(torques[k], te)
+    assert [conv.clock_ns(m) for m in driver.received['/clock']] == [
+        conv.tick_ns(k, te) for k in range(20)]
+
+
+def test_plant_rejects_bad_commands_and_reports_lockstep_stall(
+    ros_context: Any, executor: Any
+) -> None:
+    from std_msgs.msg import Float64MultiArray
+
+    from puma_force_ros.nodes import conversions as conv
+
+    values = params_of('wall_step', 0.1)['plant']
+    values['lockstep_timeout_s'] = 0.3
+    node, _, joints, pub = _plant_rig(ros_context, executor, values)
+    spin_until(executor, lambda: node.started and len(joints) >= 1, 20.0)
+    pub.publish(Float64MultiArray(data=[float('nan'), 0.0, 0.0]))
+    pub.publish(Float64MultiArray(data=[1.0, 2.0]))
+    pub.publish(Float64MultiArray(data=[float('inf'), 0.0, 0.0]))
+    spin_until(executor, lambda: node.rejections.counter.total == 3, 10.0)
+    assert node.tick == 0  # nothing was integrated
+    counts = node.rejections.counter.counts
+    assert counts['non_finite'] == 2 and counts['wrong_length'] == 1
+    spin_until(executor, lambda: node.lockstep_stalls >= 1, 10.0)
+    pub.publish(conv.command_msg(np.zeros(3)))
+    spin_until(executor, lambda: len(joints) >= 2, 10.0)
+    assert node.tick == 1, ([conv.stamp_ns(m) for m in joints], node.commands,
+                            node.unexpected_commands)
+    assert all(np.isfinite(conv.joint_state_arrays(m)[0]).all() for m in joints)
+
+
+def test_plant_realtime_holds_counts_late_ticks_and_brakes(
+    ros_context: Any, executor: Any
+) -> None:
+    from puma_force_ros.nodes import conversions as conv
+
+    values = params_of('wall_step', 0.25)['plant']
+    values.update(mode='realtime', command_timeout_ticks=5)
+    node, _, joints, pub = _plant_rig(ros_context, executor, values)
+    sent = 0
+
+    def answer_first_ten() -> bool:
+        nonlocal sent
+        while sent < min(len(joints), 10):
+            pub.publish(conv.command_msg(node.plant.arm.gravload(node.plant.q)))
+            sent += 1
+        return node.done is not None
+
+    spin_until(executor, answer_first_ten, 30.0)
+    assert node.done == 0
+    assert node.tick == node.ticks == 50
+    assert node.watchdog_trips == 1 and node.braking
+    assert node.late_ticks >= node.ticks - 1 - 10
+    assert node._latency_count >= 1 and node.latency_max_s > 0.0
+    assert all(np.isfinite(conv.joint_state_arrays(m)[0]).all() for m in joints)
+
+
+# ------------------------------------------------------------------------ start-up
+
+
+@pytest.mark.parametrize('scenario', ['wall_step', 'tilted_circle_robust', 'sine_surface'])
+def test_nodes_read_the_shipped_parameter_files(ros_domain_id: int, scenario: str) -> None:
+    import rclpy
+    from rclpy.context import Context
+
+    from puma_force_ros.nodes.controller_node import ControllerNode
+    from puma_force_ros.nodes.ft_sensor_node import FtSensorNode
+    from puma_force_ros.nodes.plant_node import PlantNode
+    from puma_force_ros.nodes.trajectory_node import TrajectoryNode
+    from puma_force_ros.parameters import scenario_files, scenario_parameters
+
+    args = ['--ros-args']
+    for path in scenario_files(scenario):
+        args += ['--params-file', str(path)]
+    context = Context()
+    rclpy.init(context=context, args=args, domain_id=ros_domain_id)
+    try:
+        expected = scenario_parameters(scenario)
+        for cls, name in ((PlantNode, 'plant'), (FtSensorNode, 'ft_sensor'),
+                          (TrajectoryNode, 'trajectory'), (ControllerNode, 'controller')):
+            node = cls(context=context)
+            got = {k: v for k, v in node.params.values.items() if k in expected[name]}
+            assert got == expected[name], name
+            assert node.get_parameter('use_sim_time').value == (name != 'plant')
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+@pytest.mark.parametrize(('module', 'args', 'words'), [
+    ('controller_node', ['-p', 'gains.ki:=0.5'], ['Routh']),
+    ('plant_node', ['-p', 'mode:=fast'], ['plant.mode', 'fast']),
+    ('plant_node', ['-p', 'duration_s:=2'], ['duration_s', 'type']),
+    ('ft_sensor_node', ['-p', 'noise_std_n:=-1.0'], ['noise_std_n', 'range']),
+    ('trajectory_node', ['-p', 'path.speeed_m_per_s:=1.0'], ['path.speeed_m_per_s']),
+])
+def test_invalid_start_up_parameters_exit_2_with_one_error(
+    ros_domain_id: int, module: str, args: list[str], words: list[str]
+) -> None:
+    env = {**os.environ, 'ROS_DOMAIN_ID': str(ros_domain_id),
+           'PYTHONPATH': os.pathsep.join([str(REPO), os.environ.get('PYTHONPATH', '')])}
+    result = subprocess.run(
+        [sys.executable, '-m', f'puma_force_ros.nodes.{module}', '--ros-args', *args],
+        capture_output=True, text=True, timeout=45, env=env, check=False,
+    )
+    text = result.stdout + result.stderr
+    assert result.returncode == 2, text
+    assert 'Traceback' not in text
+    errors = [line for line in text.splitlines() if 'ERROR' in line]
+    assert len(errors) == 1, text
+    for word in words:
+        assert word in errors[0], errors[0]
