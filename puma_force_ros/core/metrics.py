@@ -3,8 +3,8 @@
 Let n_k be the contact normal at tick k, F_n = n_k^T F_e and F_dn = n_k^T F_d the true and
 desired normal forces [N], events the start, every reference step and every stiffness switch.
 
-- ``force_rms_n``: RMS of |F_d - F_e| over the ticks that are in contact or should be
-  (F_dn > 0), excluding ``settle_window_s`` after each event [N].
+- ``force_rms_n``: RMS of |F_d - F_e| over the run, excluding ``settle_window_s`` after
+  each event [N] (a lost contact counts with its full error).
 - ``settling_s``: per event, the time after it until |F_dn - F_n| stays within
   ``force_band_n`` up to the next event (None when it never does) [s].
 - ``free_rms_m`` / ``free_max_m``: RMS and max of the position error along the free axis,
@@ -57,7 +57,7 @@ def metrics_from_signals(
     f_dn = np.einsum('ij,ij->i', normal, f_d)
     err_n = f_dn - f_n
     err = np.linalg.norm(f_d - f_e, axis=1)
-    mask = (f_n > 0.0) | (f_dn > 0.0)
+    mask = np.ones(t.shape, dtype=bool)
     for ev in events:
         mask &= ~((t >= ev) & (t < ev + settle_window_s))
     settling: list[dict[str, Any]] = []
