@@ -818,7 +818,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         launcher.configure()
     except PumaForceError as exc:
-        print(f'error: {exc}', file=sys.stderr)
+        # One line, even when the cause (a YAML parser message) spans several.
+        print('error: ' + ' '.join(str(exc).split()), file=sys.stderr)
         return EXIT_USAGE
     return launcher.run()
 
