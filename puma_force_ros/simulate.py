@@ -32,6 +32,7 @@ METRIC_ROWS = (
     ('free_rms_m', 'free-direction error RMS [mm]', 'mm'),
     ('free_max_m', 'free-direction error max [mm]', 'mm'),
     ('v_rms_n', 'RMS of v [N]', '{:.3f}'),
+    ('final_penetration_m', 'final penetration [mm]', 'mm'),
     ('saturations', 'torque saturations [ticks]', '{}'),
 )
 

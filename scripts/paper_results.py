@@ -47,14 +47,15 @@ def _settling_cells(m: dict[str, Any]) -> str:
 
 def metrics_table(rows: list[dict[str, Any]]) -> str:
     head = ('| scenario | controller | force RMS settled [N] | settling per event [s] | '
-            'peak force [N] | free-axis RMS [mm] | free-axis max [mm] | RMS v [N] |')
-    lines = [head, '|' + '---|' * 8]
+            'peak force [N] | free-axis RMS [mm] | free-axis max [mm] | RMS v [N] | '
+            'final penetration [mm] |')
+    lines = [head, '|' + '---|' * 9]
     for m in rows:
         lines.append(
             f"| {m['scenario']} | {m['controller']} | {_fmt(m['force_rms_n'])} | "
             f'{_settling_cells(m)} | {_fmt(m["peak_force_n"], digits=1)} | '
             f"{_fmt(m['free_rms_m'], 1000.0, 3)} | {_fmt(m['free_max_m'], 1000.0, 3)} | "
-            f"{_fmt(m['v_rms_n'])} |")
+            f"{_fmt(m['v_rms_n'])} | {_fmt(m['final_penetration_m'], 1000.0, 3)} |")
     return '\n'.join(lines)
 
 

@@ -11,6 +11,8 @@ desired normal forces [N], events the start, every reference step and every stif
   a^T (X_d - X) [m], over the whole run.
 - ``peak_force_n``: max |F_e| over the run [N].
 - ``v_rms_n``: RMS of |v| over the run [N].
+- ``final_penetration_m``: signed distance of X into the surface at the last tick [m]
+  (negative: off the surface; simulation 1 should end at 0, resting on the real wall).
 """
 
 from __future__ import annotations
@@ -44,7 +46,8 @@ def metrics_from_signals(
     t : ndarray, (N,)
         Tick times [s].
     signals : dict
-        Needs 'f_e', 'f_d', 'normal', 'x', 'x_d', 'v', each (N, 3).
+        Needs 'f_e', 'f_d', 'normal', 'x', 'x_d', 'v', each (N, 3); 'penetration' (N,)
+        is used when present.
     events : tuple of float
         Event times [s], sorted, the first 0.
     force_band_n, settle_window_s : float
@@ -84,6 +87,8 @@ def metrics_from_signals(
         'free_max_m': float(np.max(np.abs(free))),
         'peak_force_n': float(np.max(np.linalg.norm(f_e, axis=1))),
         'v_rms_n': _rms(np.linalg.norm(signals['v'], axis=1)),
+        'final_penetration_m': (float(signals['penetration'][-1])
+                                if 'penetration' in signals else None),
         'force_band_n': float(force_band_n),
     }
 
