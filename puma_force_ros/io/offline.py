@@ -149,6 +149,7 @@ def write_simulation_mcap(
     *,
     parameters: Mapping[str, Mapping[str, Any]] | None = None,
     compression: str = 'zstd',
+    chunk_size: int = 1024 * 1024,
     overwrite: bool = True,
 ) -> str:
     """Write an offline run as the MCAP log a recorded graph run of it gives.
@@ -164,6 +165,8 @@ def write_simulation_mcap(
         shipped scenario of that name, with the controller kind of the run.
     compression : {'zstd', 'lz4', 'none'}
         Chunk compression.
+    chunk_size : int
+        Uncompressed chunk size [bytes].
     overwrite : bool
         Replace an existing file.
 
@@ -189,8 +192,8 @@ def write_simulation_mcap(
     n = len(result.t)
     qos = qos_yaml({'depth': PUBLISHER_DEPTH})
     with McapLogWriter(
-        path, compression=compression, metadata=run_metadata(scenario.name, params),
-        overwrite=overwrite,
+        path, compression=compression, chunk_size=chunk_size,
+        metadata=run_metadata(scenario.name, params), overwrite=overwrite,
     ) as log:
         for topic in TICK_TOPICS:
             log.add_topic(topic, cv.TOPICS[topic], qos)
