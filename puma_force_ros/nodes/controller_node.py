@@ -103,6 +103,7 @@ class ControllerNode(Node):
         self.resumes = 0
         self.dropped_ticks = 0
         self.gain_updates = 0
+        self.resets = 0
         self.command_publisher = self.create_publisher(
             Float64MultiArray, '/effort_controller/commands', LOOP_QOS
         )
@@ -113,6 +114,17 @@ class ControllerNode(Node):
         self.input_subscriptions: list[Any] = []
         self._gate = steady_timer(self, 0.02, self._open_when_matched)
         self.health = Health(self, 'controller', self._health_values, self._health_level)
+
+    def reset(self) -> None:
+        """Start afresh (a new run): forget buffered inputs and stamps, reset the law."""
+        for guard in self.input_guards.values():
+            guard.reset()
+        for buffer in (self._joint, self._force, self._trajectory, self._reference_wrench):
+            buffer.clear()
+        self.last_tick = None
+        self.stale = False
+        self.controller.reset()
+        self.resets += 1
 
     # ------------------------------------------------------------------ graph
 
@@ -210,10 +222,15 @@ class ControllerNode(Node):
             self.rejections('/reference/trajectory', exc)
             return
         output = self.controller.step(q, qd, force, reference)
-        if not np.isfinite(output.tau).all():
-            # Cannot happen with finite inputs and valid gains; never publish it anyway.
+        if not all(np.isfinite(getattr(output, name)).all()
+                   for name in ('tau', *CONTROLLER_SIGNALS.values())):
+            # Bounded finite inputs and valid gains should never get here; if they do, the
+            # law's state is suspect: start it afresh and publish nothing for this tick.
+            self.controller.reset()
+            self.resets += 1
             self.get_logger().error(
-                f'the control law produced a non-finite torque at tick {k}; not published.',
+                f'the control law produced a non-finite output at tick {k}; not published, '
+                f'controller reset ({self.resets} so far).',
                 throttle_duration_sec=1.0,
             )
             return
@@ -291,6 +308,7 @@ class ControllerNode(Node):
             'resumes': self.resumes,
             'dropped_ticks': self.dropped_ticks,
             'gain_updates': self.gain_updates,
+            'resets': self.resets,
             **self.rejections.values(),
         }
 

@@ -42,6 +42,7 @@ from puma_force_ros.errors import PumaForceError
 __all__ = [
     'BASE_FRAME',
     'CONTROLLER_SIGNALS',
+    'MAX_ABS',
     'JOINT_NAMES',
     'REFERENCE_JOINT',
     'REJECTION_REASONS',
@@ -110,6 +111,7 @@ CONTROLLER_SIGNALS: dict[str, str] = {
 #: Reason keys of `MessageRejectedError` (the counters the nodes report on /diagnostics).
 REJECTION_REASONS: tuple[str, ...] = (
     'non_finite',
+    'out_of_bounds',
     'wrong_length',
     'wrong_names',
     'wrong_frame',
@@ -122,6 +124,10 @@ REJECTION_REASONS: tuple[str, ...] = (
 )
 
 _NS = 1_000_000_000
+
+#: Largest magnitude any input component may have: beyond it a value is a fault, not a
+#: measurement, and would overflow the control law's state (SI units: rad, N, m, N m).
+MAX_ABS = 1.0e9
 
 
 def message_class(type_name: str) -> type:
@@ -221,6 +227,7 @@ class StampGuard:
         self.future_horizon_ns = int(future_horizon_ns)
         self.what = what
         self.last_ns: int | None = None
+        self.last_tick: int | None = None
 
     def check(self, ns: int, now_ns: int) -> int:
         """Return the tick index of ``ns`` if it is acceptable, else raise `MessageRejectedError`.
@@ -228,17 +235,19 @@ class StampGuard:
         Does not record ``ns``; call `accept` once the whole message has been validated.
         """
         k = tick_index(ns, self.period_s)
-        last = self.last_ns
-        if last is not None and ns == last:
+        last = self.last_tick
+        if last is not None and k == last:
             raise MessageRejectedError(
-                'duplicate_stamp', f'{self.what} stamp {ns} ns repeats the last accepted one.'
+                'duplicate_stamp',
+                f'{self.what} stamp {ns} ns repeats tick {k}, the last accepted one.',
             )
-        if last is not None and ns < last:
+        if last is not None and k < last:
             raise MessageRejectedError(
                 'past_stamp',
-                f'{self.what} stamp {ns} ns is older than the last accepted one ({last} ns).',
+                f'{self.what} stamp {ns} ns (tick {k}) is older than the last accepted '
+                f'tick {last}.',
             )
-        present = max(now_ns, last if last is not None else 0)
+        present = max(now_ns, self.last_ns if self.last_ns is not None else 0)
         if ns > present + self.future_horizon_ns:
             raise MessageRejectedError(
                 'future_stamp',
@@ -248,12 +257,14 @@ class StampGuard:
         return k
 
     def accept(self, ns: int) -> None:
-        """Record ``ns`` as the last accepted stamp."""
+        """Record ``ns`` (on the grid) as the last accepted stamp."""
         self.last_ns = ns
+        self.last_tick = tick_index(ns, self.period_s)
 
     def reset(self) -> None:
         """Forget the last stamp (time jumped back, e.g. a new run)."""
         self.last_ns = None
+        self.last_tick = None
 
 
 class RejectionCounter:
@@ -289,6 +300,10 @@ def finite_vector3(values: Iterable[float], what: str) -> np.ndarray:
         )
     if not np.isfinite(arr).all():
         raise MessageRejectedError('non_finite', f'{what} must be finite, got {arr.tolist()}.')
+    if np.abs(arr).max() > MAX_ABS:
+        raise MessageRejectedError(
+            'out_of_bounds', f'{what} must stay within +-{MAX_ABS:g}, got {arr.tolist()}.'
+        )
     return arr
 
 

@@ -116,6 +116,7 @@ class PlantNode(Node):
             q0 = Puma3Arm(config.arm).ikine(np.asarray(v['initial_position_m']))
         except ValueError as exc:
             raise ConfigurationError(f'parameter plant.initial_position_m: {exc}') from exc
+        self._q0 = q0
         self.plant = Plant(config, build_environment(v), q0)
 
         self.rejections = Rejections(self)
@@ -151,6 +152,17 @@ class PlantNode(Node):
         self._loop_timer = None
         self._watchdog = None
         self.health = Health(self, 'plant', self._health_values, self._health_level)
+
+    def reset(self) -> None:
+        """Put the arm back at its initial state, tick 0 (the start of a new run)."""
+        self.plant.reset(self._q0)
+        self.tick = 0
+        self.done = None
+        self._effort = np.zeros(3)
+        self._held = np.zeros(3)
+        self._new_command = None
+        self._ticks_without_command = 0
+        self.braking = False
 
     # ------------------------------------------------------------------ start
 
