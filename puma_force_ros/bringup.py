@@ -421,7 +421,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--quiet', action='store_true',
                    help="hide the nodes' output and the progress line")
     p.add_argument('--no-colour', '--no-color', action='store_true', help='plain output')
-    # For tests of the launcher itself: the module each node runs, '{node}' replaced.
+    # For tests and profiling: what follows 'python -m' for each node, '{node}' replaced and
+    # split on spaces, e.g. 'cProfile -o /tmp/{node}.prof -m puma_force_ros.nodes.{node}_node'.
     p.add_argument('--node-module', default='puma_force_ros.nodes.{node}_node',
                    help=argparse.SUPPRESS)
     return p
@@ -541,8 +542,8 @@ class Launcher:
         return env
 
     def _argv(self, node: str) -> list[str]:
-        module = self.args.node_module.format(node=node)
-        argv = [sys.executable, '-m', module, '--ros-args']
+        module = self.args.node_module.format(node=node).split()
+        argv = [sys.executable, '-m', *module, '--ros-args']
         for f in (*self.files, self.overrides_path):
             argv += ['--params-file', str(f)]
         return argv
@@ -556,6 +557,8 @@ class Launcher:
             if name == 'plant':
                 if 'graph matched' in line:
                     self.plant_times['matched'] = now
+                    if self.args.quiet:  # else the plant's own line is shown
+                        self.sink.info('plant: graph matched, tick 0 is out')
                 elif 'scenario complete' in line:
                     self.plant_times['complete'] = now
                     self.plant_report = line.split('scenario complete', 1)[1].lstrip(': ')
