@@ -116,36 +116,92 @@ def record_graph_run(
     executor.add_node(recorder)
     n_ticks = build_scenario(params).ticks
     try:
-        result = offline_result(params)
-        publisher = make_tick_publisher(context)
-        executor.add_node(publisher)
-        pubs = publisher.publishers_by_topic
-        spin_until(
-            executor,
-            lambda: set(TICK_TOPICS) <= set(recorder.counts)
-            and all(p.get_subscription_count() >= 1 for p in pubs.values()),
-            timeout_s=30.0,
-            message=lambda: f'recorder subscribed to {sorted(recorder.counts)}',
-        )
-        from rclpy.serialization import serialize_message
-
-        for tick in tick_messages(result):
-            for topic, msg in tick:
-                pubs[topic].publish(serialize_message(msg))
-            executor.spin_once(timeout_sec=0.0)
+        if graph_nodes_available():
+            _run_graph(context, executor, params, recorder, spin_until)
+        else:
+            _publish_offline_ticks(context, executor, params, recorder, spin_until)
         spin_until(
             executor,
             lambda: all(recorder.counts.get(t, 0) >= n_ticks for t in TICK_TOPICS),
             timeout_s=timeout_s,
             message=lambda: f'recorded {recorder.counts} of {n_ticks} ticks',
         )
-        executor.remove_node(publisher)
-        publisher.destroy_node()
     finally:
         executor.remove_node(recorder)
         counts = recorder.counts
         recorder.destroy_node()
     return counts
+
+
+def _run_graph(
+    context: Any, executor: Any, params: dict[str, dict[str, Any]], recorder: Any,
+    spin_until: Callable[..., None],
+) -> None:
+    """The lockstep graph of the four nodes, started once the recorder matches them all."""
+    from rclpy.parameter import Parameter
+
+    from puma_force_ros.nodes.controller_node import ControllerNode
+    from puma_force_ros.nodes.ft_sensor_node import FtSensorNode
+    from puma_force_ros.nodes.plant_node import PlantNode
+    from puma_force_ros.nodes.trajectory_node import TrajectoryNode
+
+    def overrides(values: dict[str, Any]) -> list[Any]:
+        return [Parameter(name, value=value) for name, value in values.items()]
+
+    plant_params = {**params['plant'], 'wait_for_subscribers': 1}
+    others = [
+        FtSensorNode(context=context, parameter_overrides=overrides(params['ft_sensor'])),
+        TrajectoryNode(context=context, parameter_overrides=overrides(params['trajectory'])),
+        ControllerNode(context=context, parameter_overrides=overrides(params['controller'])),
+    ]
+    plant = PlantNode(context=context, parameter_overrides=overrides(plant_params))
+    for node in others:
+        executor.add_node(node)
+    try:
+        # Every tick topic's publisher matched by the recorder before the plant may tick.
+        spin_until(
+            executor,
+            lambda: all(recorder.publisher_count(t) >= 1 for t in TICK_TOPICS),
+            timeout_s=30.0,
+            message=lambda: 'recorder unmatched on '
+            f'{[t for t in TICK_TOPICS if recorder.publisher_count(t) < 1]}',
+        )
+        executor.add_node(plant)
+        spin_until(executor, lambda: plant.done is not None, 60.0,
+                   message=lambda: f'plant stopped at tick {plant.tick}')
+        assert plant.done == 0
+    finally:
+        for node in (*others, plant):
+            executor.remove_node(node)
+            node.destroy_node()
+
+
+def _publish_offline_ticks(
+    context: Any, executor: Any, params: dict[str, dict[str, Any]], recorder: Any,
+    spin_until: Callable[..., None],
+) -> None:
+    """Stand-in for the graph: the offline run's messages, tick by tick, through DDS."""
+    from rclpy.serialization import serialize_message
+
+    result = offline_result(params)
+    publisher = make_tick_publisher(context)
+    executor.add_node(publisher)
+    pubs = publisher.publishers_by_topic
+    try:
+        spin_until(
+            executor,
+            lambda: all(recorder.publisher_count(t) >= 1 for t in TICK_TOPICS)
+            and all(p.get_subscription_count() >= 1 for p in pubs.values()),
+            timeout_s=30.0,
+            message=lambda: f'recorder subscribed to {sorted(recorder.counts)}',
+        )
+        for tick in tick_messages(result):
+            for topic, msg in tick:
+                pubs[topic].publish(serialize_message(msg))
+            executor.spin_once(timeout_sec=0.0)
+    finally:
+        executor.remove_node(publisher)
+        publisher.destroy_node()
 
 
 def _recorder_overrides(params: dict[str, dict[str, Any]], path: Path) -> list[Any]:

@@ -110,7 +110,8 @@ def test_rosbags_decodes_correct_values(recorded: tuple[Path, dict, dict]) -> No
     got: dict[str, list[Any]] = {t: [] for t in TICK_TOPICS}
     with AnyReader([path]) as reader:
         types = {c.topic: c.msgtype for c in reader.connections}
-        for connection, _, data in reader.messages():
+        tick_connections = [c for c in reader.connections if c.topic in TICK_TOPICS]
+        for connection, _, data in reader.messages(connections=tick_connections):
             got[connection.topic].append(reader.deserialize(data, connection.msgtype))
     for topic in TICK_TOPICS:
         assert types[topic] == message_class_name(topic)
@@ -132,7 +133,7 @@ def test_mcap_ros2_decodes_values_and_times(recorded: tuple[Path, dict, dict]) -
     path, _, params = recorded
     expected = _by_topic(_expected(params))
     index = dict.fromkeys(TICK_TOPICS, 0)
-    for item in read_ros2_messages(str(path)):
+    for item in read_ros2_messages(str(path), topics=TICK_TOPICS):
         topic = item.channel.topic
         mine = expected[topic][index[topic]]
         index[topic] += 1

@@ -3,9 +3,11 @@
 Topics
 ------
 Subscribes (raw CDR bytes, never deserialized) to every topic whose name matches one of the
-``topics`` regular expressions (``re.fullmatch``), discovered every
-``discovery_period_s`` [s] of wall time, with reliable / keep-last 1000 QoS (best effort when
-every publisher offers only that, transient local when every publisher offers that).
+``topics`` regular expressions (``re.fullmatch``): at start-up to the matching topics of the
+graph's contract (``conversions.TOPICS``, so that it is ready before the graph ticks), and to
+any other matching topic discovered every ``discovery_period_s`` [s] of wall time. QoS:
+reliable / keep-last 1000 (best effort when every publisher seen offers only that, transient
+local when every publisher seen offers that).
 ``/rosout`` and ``/parameter_events`` are recorded only when a pattern is exactly their name.
 
 What is written (see `puma_force_ros.io.mcap_log.McapLogWriter`):
@@ -16,7 +18,8 @@ What is written (see `puma_force_ros.io.mcap_log.McapLogWriter`):
   int32 sec and uint32 nanosec right after the 4-byte encapsulation header), else the
   receive time (e.g. the ``Float64MultiArray`` commands);
 - per topic: the channel metadata ``offered_qos_profiles`` (of the publishers seen when it
-  was subscribed) and ``topic_type_hash``;
+  was subscribed; for a contract topic subscribed before its publisher appeared, the graph's
+  reliable keep-last-1000 profile) and ``topic_type_hash``;
 - metadata records ``scenario`` ({'name'}), ``parameters`` ({node: JSON of its parameters},
   from the ``run_metadata_json`` parameter) and ``version`` ({'puma_force_ros'}), written
   first so that a file cut short by a crash still holds them.
@@ -206,6 +209,7 @@ class RecorderNode(Node):
             float(get('flush_period_s').value), self._flush, clock=wall)
         self._discovery_timer = self.create_timer(
             float(get('discovery_period_s').value), self.discover, clock=wall)
+        self._subscribe_contract_topics()
         self.discover()
         self.get_logger().info(f'Recording to {self._log.path}')
 
@@ -263,6 +267,18 @@ class RecorderNode(Node):
         if topic in INFRASTRUCTURE_TOPICS:
             return topic in self._exact
         return any(p.fullmatch(topic) for p in self._patterns)
+
+    def _subscribe_contract_topics(self) -> None:
+        """Subscribe at once to the matching topics of the graph's contract.
+
+        Started before the graph, the recorder is then matched by the time the plant
+        publishes tick 0, instead of a discovery period later.
+        """
+        from puma_force_ros.nodes.conversions import TOPICS
+
+        for topic, type_name in TOPICS.items():
+            if self._wanted(topic):
+                self._subscribe(topic, type_name)
 
     def discover(self) -> None:
         """Subscribe to every matching topic not yet recorded."""
@@ -341,6 +357,11 @@ class RecorderNode(Node):
     def counts(self) -> dict[str, int]:
         """Messages written per topic."""
         return {name: entry.count for name, entry in self._topics.items()}
+
+    def publisher_count(self, topic: str) -> int:
+        """Publishers matched by the subscription of ``topic`` (0 when not recorded)."""
+        entry = self._topics.get(topic)
+        return entry.subscription.get_publisher_count() if entry is not None else 0
 
     def _flush(self) -> None:
         if not self._closed:
