@@ -59,6 +59,10 @@ plant:
     initial_position_m: [0.45, 0.04, 0.45]
     # Realtime: ticks without a command before the watchdog brakes; lockstep: none.
     command_timeout_ticks: 20
+    # Start: subscribers each of /clock, /joint_states and /contact/wrench must have beyond the graph's own (e.g. 1 for a recorder).
+    wait_for_subscribers: 0
+    # Joint damping of the safe holding torque g(q) - d qd used when commands stop [N m s/rad].
+    brake_damping_n_m_s: 20.0
     # Lockstep: wall time to wait for a command before reporting the controller stalled [s].
     lockstep_timeout_s: 10.0
 
@@ -146,7 +150,7 @@ controller:
     network.input_scale: [1.0, 1.0, 1.0, 0.1]
     # Bound on each component of phi [N].
     network.output_limit: 200.0
-    # Ticks an input may be missing before the controller holds position.
+    # Ticks an input may be missing before the controller stops commanding (the plant then holds its last torque, then brakes).
     stale_ticks: 20
 
 recorder:

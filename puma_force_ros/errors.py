@@ -29,5 +29,13 @@ class UnstableGainsError(ConfigurationError):
     """The controller gains violate the Routh stability condition for the stated stiffness."""
 
 
+class MessageRejectedError(PumaForceError, ValueError):
+    """An input message failed validation; ``reason`` names the rejection counter it feeds."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
 class PlantDivergedError(PumaForceError, ArithmeticError):
     """The plant's integration left the finite numbers; the step was not applied."""

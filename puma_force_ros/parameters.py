@@ -195,6 +195,12 @@ _PLANT_SPECS = (
     _p('command_timeout_ticks', 20,
        'Realtime: ticks without a command before the watchdog brakes; lockstep: none.',
        low=1, high=100000),
+    _p('wait_for_subscribers', 0,
+       'Start: subscribers each of /clock, /joint_states and /contact/wrench must have beyond '
+       "the graph's own (e.g. 1 for a recorder).", low=0, high=1000),
+    _p('brake_damping_n_m_s', 20.0,
+       'Joint damping of the safe holding torque g(q) - d qd used when commands stop '
+       '[N m s/rad].', low=0.0, high=1e4),
     _p('lockstep_timeout_s', 10.0,
        'Lockstep: wall time to wait for a command before reporting the controller stalled [s].',
        low=0.01, high=3600.0),
@@ -263,7 +269,8 @@ _CONTROLLER_SPECS = (
     _p('network.output_limit', 200.0, 'Bound on each component of phi [N].', low=1e-9,
        high=1e6),
     _p('stale_ticks', 20,
-       'Ticks an input may be missing before the controller holds position.', low=1,
+       'Ticks an input may be missing before the controller stops commanding (the plant then '
+       'holds its last torque, then brakes).', low=1,
        high=100000),
 )
 

@@ -150,3 +150,27 @@ def test_loop_simulated_past_the_routh_limit_diverges():
     assert inside[-1] < 0.05 * inside[0]
     assert outside[-1] > 10.0 * outside[1]
     assert all(b > a for a, b in zip(outside[1:], outside[2:])), outside
+
+
+def test_reset_estimates_keeps_the_force_integral_and_network():
+    from puma_force_ros.core.simulator import TickLoop
+
+    scenario = build_scenario(scenario_parameters('wall_step_robust'))
+    loop = TickLoop(scenario)
+    ctrl, plant = loop.controller, loop.plant
+    for k in range(40):
+        out = ctrl.step(plant.q, plant.qd, plant.contact().force,
+                        loop.reference.sample(loop.tick_time(k)))
+        plant.advance(out.tau, scenario.control_period_s)
+    dx, b2 = out.dx.copy(), ctrl.network.b2.copy()
+    ctrl.reset_estimates()
+    ref = loop.reference.sample(loop.tick_time(40))
+    f_e = plant.contact().force
+    out = ctrl.step(plant.q, plant.qd, f_e, ref)
+    g = scenario.controller.gains
+    # the acceleration estimate restarts from zero: v has no differenced-velocity term
+    expected_v = g.md * ref.xdd_d + g.kv * (ref.xd_d - out.xd) + g.kp * (out.x_c - out.x)
+    np.testing.assert_allclose(out.v, expected_v, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(out.dx, dx + g.ki * scenario.control_period_s * (ref.f_d - f_e),
+                               rtol=1e-12, atol=1e-15)
+    assert np.abs(b2).max() > 0.0 and np.abs(ctrl.network.b2).max() > 0.0

@@ -98,3 +98,13 @@ def test_output_is_bounded_and_non_finite_updates_are_refused():
 def test_bad_network_settings_are_refused(field, value, match):
     with pytest.raises(ConfigurationError, match=match):
         NetworkConfig(**{field: value})
+
+
+def test_rates_change_live_and_keep_the_weights():
+    net = NeuralCompensator(NetworkConfig(init='random', seed=4))
+    w1 = net.w1.copy()
+    net.set_rates(0.01, 0.5)
+    assert (net.config.learning_rate, net.config.momentum) == (0.01, 0.5)
+    np.testing.assert_array_equal(net.w1, w1)
+    with pytest.raises(ConfigurationError, match='momentum'):
+        net.set_rates(0.01, 1.5)

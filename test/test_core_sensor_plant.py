@@ -107,3 +107,25 @@ def test_plant_matches_the_model_in_free_space():
 def test_bad_plant_settings_are_refused(kw, match):
     with pytest.raises(ConfigurationError, match=match):
         PlantConfig(**kw)
+
+
+def test_brake_torque_is_gravity_minus_damping():
+    plant = _plant()
+    plant.reset(plant.q, np.array([0.2, -0.1, 0.05]))
+    expected = plant.arm.gravload(plant.q) - 20.0 * plant.qd
+    np.testing.assert_allclose(plant.brake_torque(20.0), expected, rtol=1e-12)
+    # braking from motion: the rates decay and the arm does not fall
+    for _ in range(200):
+        plant.advance(plant.brake_torque(20.0), 0.005)
+    assert np.abs(plant.qd).max() < 0.02
+
+
+def test_period_ratio_check():
+    from puma_force_ros.core.scenario import check_period_ratio
+
+    check_period_ratio(0.005, 0.001)
+    check_period_ratio(0.005, 0.005)
+    with pytest.raises(ConfigurationError, match='whole multiple'):
+        check_period_ratio(0.005, 0.002)
+    with pytest.raises(ConfigurationError, match='whole multiple'):
+        check_period_ratio(0.001, 0.005)

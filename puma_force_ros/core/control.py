@@ -260,6 +260,11 @@ class ForcePositionController:
         if self._network is not None:
             self._network.reset()
 
+    def reset_estimates(self) -> None:
+        """Forget the acceleration estimate (after missing ticks), keeping dX and the network."""
+        self._xd_prev = None
+        self._xdd_est = np.zeros(3)
+
     def set_gains(self, gains: Gains) -> None:
         """Change the gains live, keeping the integrator state (validated by the caller)."""
         self._config = ControllerConfig(

@@ -117,6 +117,12 @@ class NeuralCompensator:
         """The settings this compensator was built with."""
         return self._config
 
+    def set_rates(self, learning_rate: float, momentum: float) -> None:
+        """Change eta and mu live (validated like the configuration), keeping the weights."""
+        from dataclasses import replace
+
+        self._config = replace(self._config, learning_rate=learning_rate, momentum=momentum)
+
     def reset(self) -> None:
         """Return to the initial weights and clear the momentum terms."""
         n_h = self._config.hidden_units

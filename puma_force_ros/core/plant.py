@@ -119,6 +119,15 @@ class Plant:
         """The contact at the current state and time."""
         return self._env.contact(self.t, self._arm.fkine(self.q))
 
+    def brake_torque(self, damping_n_m_s: float) -> np.ndarray:
+        """The safe holding torque (3,) [N m]: true gravity plus joint damping, saturated.
+
+        ``tau = g(q) - damping qd``: what the plant applies when commands stop, so the arm
+        neither falls nor keeps moving.
+        """
+        return np.clip(self._arm.gravload(self.q) - damping_n_m_s * self.qd, -self._limit,
+                       self._limit)
+
     def saturate(self, tau: np.ndarray) -> np.ndarray:
         """Clip ``tau`` (3,) [N m] to the limits, counting the ticks that needed it."""
         clipped = np.clip(tau, -self._limit, self._limit)

@@ -46,6 +46,7 @@ __all__ = [
     'build_scenario',
     'build_sensor_config',
     'build_surface',
+    'check_period_ratio',
 ]
 
 Params = Mapping[str, Any]
@@ -128,6 +129,16 @@ class Scenario:
     def with_controller(self, kind: str) -> Scenario:
         """The same scenario run with another control law."""
         return replace(self, controller=replace(self.controller, kind=kind))
+
+
+def check_period_ratio(control_period_s: float, plant_step_s: float) -> None:
+    """Refuse a control period that is not a whole multiple of the plant step."""
+    ratio = control_period_s / plant_step_s
+    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+        raise ConfigurationError(
+            f'control_period_s ({control_period_s} s) must be a whole multiple of '
+            f'plant_step_s ({plant_step_s} s).'
+        )
 
 
 def build_surface(params: Params) -> Surface:
@@ -289,12 +300,7 @@ def build_scenario(node_params: Mapping[str, Params]) -> Scenario:
     """
     plant_p = node_params['plant']
     te = plant_p['control_period_s']
-    h = plant_p['plant_step_s']
-    ratio = te / h
-    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-        raise ConfigurationError(
-            f'control_period_s ({te} s) must be a whole multiple of plant_step_s ({h} s).'
-        )
+    check_period_ratio(te, plant_p['plant_step_s'])
     plant = build_plant_config(plant_p)
     scenario = Scenario(
         name=plant_p['scenario_name'],

@@ -32,7 +32,6 @@ command topic has a subscriber (the plant), so the plant's graph check covers th
 
 from __future__ import annotations
 
-from dataclasses import replace
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -221,6 +220,9 @@ class ControllerNode(Node):
         except MessageRejectedError as exc:
             self.rejections('/reference/trajectory', exc)
             return
+        if self.stale:
+            # the acceleration estimate would difference across the missing ticks
+            self.controller.reset_estimates()
         output = self.controller.step(q, qd, force, reference)
         if not all(np.isfinite(getattr(output, name)).all()
                    for name in ('tau', *CONTROLLER_SIGNALS.values())):
@@ -287,12 +289,7 @@ class ControllerNode(Node):
         if network is not None and (
             'network.learning_rate' in changed or 'network.momentum' in changed
         ):
-            # The core has no setter; NetworkConfig is frozen, so swap it whole.
-            network._config = replace(  # noqa: SLF001
-                network.config,
-                learning_rate=values['network.learning_rate'],
-                momentum=values['network.momentum'],
-            )
+            network.set_rates(values['network.learning_rate'], values['network.momentum'])
         if 'stale_ticks' in changed:
             self._stale_ticks = values['stale_ticks']
         self.get_logger().info(f'parameters changed live: {changed}')

@@ -37,7 +37,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectory
 
 from puma_force_ros.core.control import ControllerOutput
 from puma_force_ros.core.reference import ReferenceSample
-from puma_force_ros.errors import PumaForceError
+from puma_force_ros.errors import MessageRejectedError
 
 __all__ = [
     'BASE_FRAME',
@@ -134,14 +134,6 @@ def message_class(type_name: str) -> type:
     """The Python class of a message type 'pkg/msg/Type' (e.g. a value of `TOPICS`)."""
     package, kind, name = type_name.split('/')
     return getattr(importlib.import_module(f'{package}.{kind}'), name)
-
-
-class MessageRejectedError(PumaForceError, ValueError):
-    """An input message failed validation; ``reason`` is one of `REJECTION_REASONS`."""
-
-    def __init__(self, reason: str, message: str) -> None:
-        super().__init__(message)
-        self.reason = reason
 
 
 # --------------------------------------------------------------------------- stamps

@@ -23,8 +23,9 @@ realtime
     A wall timer at T_e advances the plant holding the latest command (zero-order hold).
     Late ticks (no new command since the previous tick) and the command latency (wall time
     from publishing tick k to the next command) are counted. After ``command_timeout_ticks``
-    ticks without a command the watchdog brakes: it holds the true model's gravity torque
-    (``Puma3Arm.gravload``, the core's only holding torque) until commands return.
+    ticks without a command the watchdog brakes: it applies ``Plant.brake_torque`` (the true
+    gravity torque minus ``brake_damping_n_m_s`` times the joint rates) until commands
+    return.
 
 After ``duration_s`` (``round(duration_s / T_e)`` ticks, as the offline simulator) the node
 logs 'scenario complete' with the tick count and `done` becomes 0, which ends ``main`` with
@@ -35,9 +36,8 @@ Parameters
 ----------
 The shared ones, ``mode``, ``plant_step_s``, ``integrator``, ``tool_mass_kg``, friction,
 gravity, ``torque_limit_n_m``, ``initial_position_m``, ``command_timeout_ticks``,
-``lockstep_timeout_s`` (all read-only; see config/defaults.yaml) and the node-local
-``wait_for_subscribers`` (int >= 0, default 0). ``use_sim_time`` stays false: the plant
-makes the time.
+``lockstep_timeout_s``, ``wait_for_subscribers``, ``brake_damping_n_m_s`` (all read-only;
+see config/defaults.yaml). ``use_sim_time`` stays false: the plant makes the time.
 """
 
 from __future__ import annotations
@@ -56,7 +56,11 @@ from std_msgs.msg import Float64MultiArray
 
 from puma_force_ros.core.model import Puma3Arm
 from puma_force_ros.core.plant import Plant
-from puma_force_ros.core.scenario import build_environment, build_plant_config
+from puma_force_ros.core.scenario import (
+    build_environment,
+    build_plant_config,
+    check_period_ratio,
+)
 from puma_force_ros.errors import ConfigurationError, PlantDivergedError
 from puma_force_ros.nodes.conversions import (
     MessageRejectedError,
@@ -74,26 +78,11 @@ from puma_force_ros.nodes.node_parameters import (
     run_node,
     steady_timer,
 )
-from puma_force_ros.parameters import ParameterSpec
 
-__all__ = ['WAIT_FOR_SUBSCRIBERS', 'PlantNode', 'main']
-
-#: Node-local parameter (not in puma_force_ros.parameters.SCHEMA).
-WAIT_FOR_SUBSCRIBERS = ParameterSpec(
-    'wait_for_subscribers', 0,
-    'Lockstep/realtime start: subscribers each of /clock, /joint_states and /contact/wrench '
-    "must have beyond the graph's own (e.g. 1 for a recorder).",
-    low=0, high=1000,
-)
-
+__all__ = ['PlantNode', 'main']
 
 def _check_periods(values: Any) -> None:
-    te, h = values['control_period_s'], values['plant_step_s']
-    ratio = te / h
-    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-        raise ConfigurationError(
-            f'control_period_s ({te} s) must be a whole multiple of plant_step_s ({h} s).'
-        )
+    check_period_ratio(values['control_period_s'], values['plant_step_s'])
 
 
 class PlantNode(Node):
@@ -101,9 +90,7 @@ class PlantNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('plant', **kwargs)
-        self.params = NodeParameters(
-            self, 'plant', extra_specs=(WAIT_FOR_SUBSCRIBERS,), cross_check=_check_periods
-        )
+        self.params = NodeParameters(self, 'plant', cross_check=_check_periods)
         v = self.params.values
         self.mode: str = v['mode']
         self._period_s: float = v['control_period_s']
@@ -111,6 +98,7 @@ class PlantNode(Node):
         self._extra_subscribers: int = v['wait_for_subscribers']
         self._command_timeout_ticks: int = v['command_timeout_ticks']
         self._lockstep_timeout_s: float = v['lockstep_timeout_s']
+        self._brake_damping: float = v['brake_damping_n_m_s']
         config = build_plant_config(v)
         try:
             q0 = Puma3Arm(config.arm).ikine(np.asarray(v['initial_position_m']))
@@ -287,9 +275,9 @@ class PlantNode(Node):
                 self.get_logger().error(
                     f'no command for {self._ticks_without_command} ticks (> '
                     f'command_timeout_ticks = {self._command_timeout_ticks}) at tick '
-                    f'{self.tick}: braking (holding the gravity torque).'
+                    f'{self.tick}: braking (gravity torque plus joint damping).'
                 )
-        tau = self.plant.arm.gravload(self.plant.q) if self.braking else self._held
+        tau = self.plant.brake_torque(self._brake_damping) if self.braking else self._held
         if self._advance(tau):
             self._publish_state()
 
