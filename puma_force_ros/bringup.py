@@ -306,6 +306,15 @@ class RunMonitor:
             self.last_message_wall = time.monotonic()
         return count
 
+    #: Signal topics published by other nodes than the plant.
+    NON_PLANT_TOPICS = ('/reference/wrench', '/controller/position', '/reference/trajectory',
+                        '/controller/disturbance', '/controller/force_error')
+
+    def unmatched_topics(self) -> list[str]:
+        """The non-plant signal topics whose publisher the monitor is not matched with yet."""
+        return [topic for topic, sub in self._subs
+                if topic in self.NON_PLANT_TOPICS and sub.get_publisher_count() < 1]
+
     def real_time_factor(self) -> float:
         """Simulated over wall time since the first /clock (nan before two samples)."""
         if self.first_clock_wall is None or self.last_clock_wall is None:
@@ -409,8 +418,9 @@ def _parser() -> argparse.ArgumentParser:
                    help='restarts allowed per node (default: 3)')
     p.add_argument('--grace', type=float, default=5.0, metavar='S',
                    help='seconds between SIGINT and SIGTERM when stopping nodes (default: 5)')
-    p.add_argument('--startup-timeout', type=float, default=60.0, metavar='S',
-                   help='fail when no tick arrives within S seconds of the start (default: 60)')
+    p.add_argument('--startup-timeout', type=float, default=30.0, metavar='S',
+                   help='fail when the graph has not started S seconds after launch '
+                        '(default: 30)')
     p.add_argument('--wait-for-subscribers', type=int, default=0, metavar='N',
                    help='further subscribers (e.g. a ros2 topic echo) of /clock, '
                         '/joint_states and /contact/wrench the plant waits for before tick 0')
@@ -441,6 +451,8 @@ class Launcher:
         self.final_lines: dict[str, str] = {}
         self.extra_logs: list[Path] = []
         self.plant_times: dict[str, float] = {}
+        self.tails: dict[str, list[str]] = {}
+        self.wall_start = time.time()
         self.plant_report = ''
         self._lock = threading.Lock()
         colour = (not args.no_colour and sys.stdout.isatty()
@@ -485,6 +497,11 @@ class Launcher:
         else:
             run_dir = a.run_dir.resolve()
             self.mcap_path = run_dir / f'{stem}.mcap'
+        if self.mcap_path is not None and self.mcap_path.exists():
+            raise ConfigurationError(
+                f'the recording {str(self.mcap_path)!r} already exists; give another --record '
+                'path or remove it.'
+            )
         try:
             run_dir.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -554,6 +571,9 @@ class Launcher:
         now = time.monotonic()
         with self._lock:
             self.final_lines[name] = line
+            tail = self.tails.setdefault(name, [])
+            tail.append(line)
+            del tail[:-30]
             if name == 'plant':
                 if 'graph matched' in line:
                     self.plant_times['matched'] = now
@@ -608,9 +628,16 @@ class Launcher:
                     self.children[name] = Child(name, self._argv(name), env, self.sink,
                                                 on_line=self._on_line)
                 for name in self.nodes:
+                    if name == 'plant' and self.monitor is not None:
+                        # The plant waits for the monitor's subscriptions of its own topics
+                        # (wait_for_subscribers), but the other nodes publish as soon as
+                        # tick 0 reaches them: start the plant once the monitor is matched
+                        # with their publishers too, so the metrics hold every tick.
+                        if not self._wait_for_publishers():
+                            break
                     self._check_stop()
                     self._start(name)
-                exit_code = self._watch()
+                exit_code = (self._watch() if self.failure is None else EXIT_NODE_FAILED)
             except _StopRequestedError:
                 exit_code = 128 + (self.stop_signal or signal.SIGINT)
                 self.sink.clear_status()
@@ -629,6 +656,25 @@ class Launcher:
         if self._tmp is not None:
             self._tmp.cleanup()
         return exit_code if self.failure is None else EXIT_NODE_FAILED
+
+    def _wait_for_publishers(self) -> bool:
+        """Wait until the monitor is matched with every non-plant signal publisher."""
+        assert self.monitor is not None
+        deadline = time.monotonic() + self.args.startup_timeout
+        while True:
+            self._check_stop()
+            if self._check_children():
+                return False
+            missing = self.monitor.unmatched_topics()
+            if not missing:
+                return True
+            if time.monotonic() > deadline:
+                self.failure = (f'the monitor found no publisher of {missing} within '
+                                f'{self.args.startup_timeout:g} s; is the graph discovering '
+                                '(domain id, discovery range)?')
+                self.sink.info(f'error: {self.failure}')
+                return False
+            time.sleep(0.02)
 
     def _watch(self) -> int:
         a = self.args
@@ -699,6 +745,11 @@ class Launcher:
                             f'{describe_status(code)}')
             self.sink.clear_status()
             self.sink.info(f'error: {self.failure}; stopping the other nodes')
+            if self.args.quiet:  # its last words were not shown: show them now
+                with self._lock:
+                    tail = list(self.tails.get(name, []))
+                for line in tail:
+                    self.sink.info(line, name=name)
             return True
         return False
 
@@ -794,7 +845,9 @@ class Launcher:
         if self.mcap_path is not None:
             logs = [self.mcap_path, *self.extra_logs]
             for path in logs:
-                state = 'written' if path.exists() else 'missing'
+                fresh = path.exists() and path.stat().st_mtime >= self.wall_start - 1.0
+                state = 'written' if fresh else ('not written (older file)' if path.exists()
+                                                 else 'missing')
                 self.sink.info(f'recording {state}: {path}')
         if self.args.summary_json is not None:
             self.args.summary_json.parent.mkdir(parents=True, exist_ok=True)

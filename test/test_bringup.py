@@ -187,6 +187,15 @@ def test_bad_scenario_file_is_one_line_and_status_2(tmp_path: Path, content: str
     assert len(lines) == 1 and needle in lines[0], result.stderr
 
 
+def test_existing_recording_is_refused(tmp_path: Path) -> None:
+    existing = tmp_path / 'old.mcap'
+    existing.write_bytes(b'keep me')
+    result = _bringup('--record', str(existing))
+    assert result.returncode == 2 and 'already exists' in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert existing.read_bytes() == b'keep me'
+
+
 def test_bad_param_and_restart_choices_are_refused() -> None:
     assert _bringup('--param', 'no_such=1', '--no-record').returncode == 2
     result = _bringup('--restart', 'plant', '--no-record')
@@ -204,7 +213,7 @@ def test_short_run_completes_with_metrics_and_recording(tmp_path: Path,
     summary = tmp_path / 'summary.json'
     result = _bringup('--scenario', 'wall_step', '--duration', '0.3', '--domain-id',
                       str(ros_domain_id), '--record', str(mcap), '--summary-json',
-                      str(summary), timeout_s=90.0)
+                      str(summary), timeout_s=120.0)
     out = result.stdout
     assert result.returncode == 0, out + result.stderr
     assert 'scenario complete' in out
