@@ -163,3 +163,7 @@ recorder:
     compression: 'zstd'
     # Wall time between flushes [s].
     flush_period_s: 1.0
+    # Wall time between topic discoveries [s].
+    discovery_period_s: 0.5
+    # JSON object {node: {parameter: value}} of every node of the run, stored in the log (the launcher fills it; without it a log cannot be turned back into a scenario).
+    run_metadata_json: ''

@@ -279,6 +279,11 @@ _RECORDER_SPECS = (
     _p('topics', ['.*'], 'Regular expressions of the topics to record.'),
     _p('compression', 'zstd', 'Chunk compression.', choices=('zstd', 'lz4', 'none')),
     _p('flush_period_s', 1.0, 'Wall time between flushes [s].', low=0.01, high=3600.0),
+    _p('discovery_period_s', 0.5, 'Wall time between topic discoveries [s].', low=0.01,
+       high=3600.0),
+    _p('run_metadata_json', '',
+       'JSON object {node: {parameter: value}} of every node of the run, stored in the log '
+       '(the launcher fills it; without it a log cannot be turned back into a scenario).'),
 )
 
 SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {

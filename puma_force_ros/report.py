@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 import json
-import math
 import os
 from pathlib import Path
 import sys
@@ -30,6 +29,7 @@ import warnings
 from puma_force_ros.core.metrics import compute_metrics
 from puma_force_ros.core.simulator import SimulationResult
 from puma_force_ros.errors import LogFileError, PumaForceError
+from puma_force_ros.simulate import format_metrics_table, json_safe
 
 __all__ = ['load_run', 'main', 'report_metrics']
 
@@ -79,16 +79,6 @@ def load_run(path: str | os.PathLike[str]) -> tuple[SimulationResult, list[str]]
     return result, notes
 
 
-def _finite(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_finite(v) for v in value]
-    return value
-
-
 def report_metrics(result: SimulationResult, path: str | os.PathLike[str]) -> dict[str, Any]:
     """The metrics of a run read from ``path``, with the log's name and tick count."""
     metrics = compute_metrics(result)
@@ -131,9 +121,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'error: {exc}', file=sys.stderr)
         return 2
     if args.json:
-        print(json.dumps(_finite(metrics if args.compare else metrics[0]), indent=2))
+        print(json.dumps(json_safe(metrics if args.compare else metrics[0]), indent=2))
     else:
-        from puma_force_ros.simulate import format_metrics_table
 
         print(format_metrics_table(metrics))
     if args.out is not None:

@@ -18,12 +18,12 @@ from pathlib import Path
 import sys
 from typing import Any
 
-from puma_force_ros.core.scenario import build_scenario
+from puma_force_ros.core.scenario import Scenario, build_scenario
 from puma_force_ros.core.simulator import SimulationResult, simulate
 from puma_force_ros.errors import PumaForceError
 from puma_force_ros.parameters import list_scenarios, scenario_parameters
 
-__all__ = ['format_metrics_table', 'main', 'run']
+__all__ = ['format_metrics_table', 'json_safe', 'main', 'run']
 
 METRIC_ROWS = (
     ('force_rms_n', 'force error RMS, settled [N]', '{:.3f}'),
@@ -47,6 +47,17 @@ def _cell(value: Any, fmt: str) -> str:
     return fmt.format(value)
 
 
+def json_safe(value: Any) -> Any:
+    """``value`` with every non-finite float replaced by None, so the JSON is standard."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [json_safe(v) for v in value]
+    return value
+
+
 def format_metrics_table(metrics: Sequence[dict[str, Any]]) -> str:
     """A plain-text table with one column per run."""
     headers = [f"{m['scenario']} / {m['controller']}" for m in metrics]
@@ -63,9 +74,8 @@ def format_metrics_table(metrics: Sequence[dict[str, Any]]) -> str:
     return '\n'.join(lines)
 
 
-def run(scenario_name: str, controller: str | None, show_progress: bool) -> SimulationResult:
-    """Load and simulate one scenario, optionally with a progress bar on stderr."""
-    scenario = build_scenario(scenario_parameters(scenario_name))
+def run(scenario: Scenario, controller: str | None, show_progress: bool) -> SimulationResult:
+    """Simulate one scenario, optionally with a progress bar on stderr."""
     if not show_progress:
         return simulate(scenario, controller)
     from tqdm import tqdm
@@ -109,7 +119,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     kinds = ['classical', 'neural'] if args.compare else [args.controller]
     show = not args.no_progress and sys.stderr.isatty()
     try:
-        results = [run(args.scenario, kind, show) for kind in kinds]
+        params = scenario_parameters(args.scenario)
+        scenario = build_scenario(params)
+        results = [run(scenario, kind, show) for kind in kinds]
         if args.plot is not None:
             from puma_force_ros.plots import plot_results
 
@@ -121,14 +133,17 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise PumaForceError('--mcap writes one run; drop --compare.')
             from puma_force_ros.io.offline import write_simulation_mcap
 
-            write_simulation_mcap(results[0], args.mcap)
+            kind = results[0].controller_kind
+            logged = {node: {**values, 'kind': kind} if node == 'controller' else values
+                      for node, values in params.items()}
+            write_simulation_mcap(results[0], args.mcap, parameters=logged)
             print(f'wrote {args.mcap}', file=sys.stderr)
     except PumaForceError as exc:
         print(f'error: {exc}', file=sys.stderr)
         return 2
     metrics = [r.metrics() for r in results]
     if args.json:
-        print(json.dumps(metrics if args.compare else metrics[0], indent=2))
+        print(json.dumps(json_safe(metrics if args.compare else metrics[0]), indent=2))
     else:
         print(format_metrics_table(metrics))
     return 0

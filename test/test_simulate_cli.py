@@ -86,3 +86,24 @@ def test_metrics_definitions_on_synthetic_signals():
     assert m['free_rms_m'] == pytest.approx(np.sqrt((0.001**2 + 0.002**2) / 2), rel=1e-6)
     assert m['v_rms_n'] == pytest.approx(5.0)
     assert m['peak_force_n'] == pytest.approx(5.0 - 0.1)
+
+
+def test_users_scenario_writes_a_log_the_report_reads_back(tmp_path):
+    from puma_force_ros.parameters import config_dir
+
+    text = (config_dir() / 'scenarios' / 'wall_step.yaml').read_text()
+    scenario = tmp_path / 'my_wall.yaml'
+    scenario.write_text(text.replace("scenario_name: 'wall_step'", "scenario_name: 'my_wall'")
+                        .replace('duration_s: 1.5', 'duration_s: 1.0'))
+    log = tmp_path / 'run.mcap'
+    proc = _run('--scenario', str(scenario), '--controller', 'classical', '--mcap', str(log),
+                '--json')
+    assert proc.returncode == 0, proc.stderr
+    offline = json.loads(proc.stdout)
+    report = subprocess.run([sys.executable, '-m', 'puma_force_ros.report', str(log), '--json'],
+                            capture_output=True, text=True, timeout=120, check=False)
+    assert report.returncode == 0, report.stderr
+    logged = json.loads(report.stdout)
+    assert logged['scenario'] == 'my_wall' and logged['controller'] == 'classical'
+    for key in ('force_rms_n', 'peak_force_n', 'free_rms_m', 'v_rms_n', 'final_penetration_m'):
+        assert logged[key] == pytest.approx(offline[key], rel=1e-12, abs=1e-15), key

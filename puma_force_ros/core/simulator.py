@@ -32,6 +32,7 @@ SIGNALS: dict[str, tuple[tuple[int, ...], str]] = {
     'q': ((3,), 'rad'),
     'qd': ((3,), 'rad/s'),
     'tau': ((3,), 'N m'),
+    'tau_command': ((3,), 'N m'),
     'x': ((3,), 'm'),
     'xd': ((3,), 'm/s'),
     'x_d': ((3,), 'm'),
@@ -64,7 +65,8 @@ class SimulationResult:
         Tick times [s].
     signals : dict of str to ndarray
         (N, 3) or (N,) arrays named as in ``SIGNALS``; also reachable as attributes
-        (``result.f_e``).
+        (``result.f_e``). ``tau_command`` is the controller's torque, ``tau`` the one the
+        plant applied (saturated).
     saturations : int
         Ticks whose torque had to be clipped.
     """
@@ -164,6 +166,7 @@ def simulate(
         out['v'][k] = o.v
         out['phi'][k] = o.phi
         out['weight_norms'][k] = o.weight_norms
+        out['tau_command'][k] = o.tau
         out['tau'][k] = plant.advance(o.tau, te)
         if progress is not None and k % every == 0:
             progress(k, n)

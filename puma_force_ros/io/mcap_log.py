@@ -564,7 +564,8 @@ class _FileSource:
                 yield self._raw(channel, message)
         except (McapError, ValueError, EOFError, KeyError) as exc:
             raise LogFileError(
-                f'Log file {self.path} is corrupt: reading its messages failed ({exc}).'
+                f'Log file {self.path} is corrupt: reading its messages failed '
+                f'({type(exc).__name__}: {exc}).'
             ) from exc
 
     def close(self) -> None:

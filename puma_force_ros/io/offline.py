@@ -212,7 +212,7 @@ def write_simulation_mcap(
                 ('/ft_sensor/wrench', cv.wrench_msg(ns, s['f_meas'][k])),
                 ('/reference/trajectory', traj),
                 ('/reference/wrench', f_d),
-                ('/effort_controller/commands', cv.command_msg(s['tau'][k])),
+                ('/effort_controller/commands', cv.command_msg(s['tau_command'][k])),
             ]
             for topic, name in cv.CONTROLLER_SIGNALS.items():
                 messages.append((topic, cv.vector3_msg(ns, s[name][k])))
@@ -383,6 +383,7 @@ def _result(scenario: Scenario, by_tick: dict[str, dict[int, Any]], path: str) -
     if '/effort_controller/commands' in by_tick:
         command = np.array(column('/effort_controller/commands'))
         limit = np.asarray(scenario.plant.torque_limit_n_m)
+        signals['tau_command'] = command
         signals['tau'] = np.clip(command, -limit, limit)
         saturations = int(np.count_nonzero(np.any(signals['tau'] != command, axis=1)))
     for topic, name in _WRENCH_SIGNALS.items():

@@ -218,13 +218,6 @@ class RecorderNode(Node):
     def _declare_parameters(self) -> None:
         for spec in node_specs('recorder'):
             self.declare_parameter(spec.name, spec.default, _descriptor(spec))
-        self.declare_parameter('run_metadata_json', '', ParameterDescriptor(
-            description='JSON object {node: {parameter: value}} of every node of the run.',
-            read_only=True))
-        self.declare_parameter('discovery_period_s', 0.5, ParameterDescriptor(
-            description='Wall time between topic discoveries [s].',
-            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=3600.0)],
-            read_only=True))
         self.add_on_set_parameters_callback(self._check_parameters)
 
     def _check_parameters(self, parameters: list[Any]) -> SetParametersResult:
