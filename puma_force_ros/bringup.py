@@ -452,6 +452,7 @@ class Launcher:
         self.extra_logs: list[Path] = []
         self.plant_times: dict[str, float] = {}
         self.tails: dict[str, list[str]] = {}
+        self.stalled: str | None = None
         self.wall_start = time.time()
         self.plant_report = ''
         self._lock = threading.Lock()
@@ -579,6 +580,9 @@ class Launcher:
                     self.plant_times['matched'] = now
                     if self.args.quiet:  # else the plant's own line is shown
                         self.sink.info('plant: graph matched, tick 0 is out')
+                elif 'lockstep stalled' in line and self.stalled is None:
+                    # The plant keeps waiting for ever; the launcher ends the run instead.
+                    self.stalled = line.split('lockstep stalled', 1)[1].lstrip(': ')
                 elif 'scenario complete' in line:
                     self.plant_times['complete'] = now
                     self.plant_report = line.split('scenario complete', 1)[1].lstrip(': ')
@@ -716,6 +720,11 @@ class Launcher:
 
     def _check_children(self) -> bool:
         """React to exited children; True when the run is over (complete or failed)."""
+        if self.stalled is not None and self.failure is None:
+            self.failure = f'lockstep stalled: {self.stalled}'
+            self.sink.clear_status()
+            self.sink.info(f'error: {self.failure}; stopping the nodes')
+            return True
         for name, child in self.children.items():
             code = child.poll()
             if code is None:

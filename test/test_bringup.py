@@ -36,10 +36,20 @@ def _env() -> dict[str, str]:
 
 
 def _bringup(*args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, '-m', 'puma_force_ros.bringup', *args],
-        cwd=REPO, env=_env(), capture_output=True, text=True, timeout=timeout_s,
-    )
+    try:
+        return subprocess.run(
+            [sys.executable, '-m', 'puma_force_ros.bringup', *args],
+            cwd=REPO, env=_env(), capture_output=True, text=True, timeout=timeout_s,
+        )
+    except subprocess.TimeoutExpired as exc:
+        # The launcher was killed: its nodes (own process groups) must not outlive the test.
+        out = exc.stdout or ''
+        out = out.decode() if isinstance(out, bytes) else out
+        for match in STARTED.finditer(out):
+            pid = int(match.group(2))
+            if _alive(pid):
+                os.killpg(pid, signal.SIGKILL)
+        raise
 
 
 def _alive(pid: int) -> bool:
