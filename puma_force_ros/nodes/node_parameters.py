@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Mapping
 import math
+import os
 from types import MappingProxyType
 from typing import Any
 
@@ -356,6 +357,28 @@ class Health:
         )
 
 
+EXECUTOR_VARIABLE = 'PUMA_FORCE_ROS_EXECUTOR'
+EXECUTORS = ('single', 'events')
+
+
+def make_executor(kind: str | None = None, **kwargs: Any) -> Any:
+    """The executor a node process spins: 'single' (rclpy's SingleThreadedExecutor) or
+    'events' (rclpy's experimental, C++ EventsExecutor, several times faster here).
+
+    ``kind`` defaults to the environment variable ``PUMA_FORCE_ROS_EXECUTOR``, else 'single'.
+    """
+    kind = kind or os.environ.get(EXECUTOR_VARIABLE, 'single')
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor(**kwargs)
+    if kind != 'single':
+        raise ConfigurationError(
+            f'{EXECUTOR_VARIABLE} must be one of {list(EXECUTORS)}, got {kind!r}.'
+        )
+    return SingleThreadedExecutor(**kwargs)
+
+
 def run_node(
     node_factory: Callable[[], Node],
     args: list[str] | None = None,
@@ -375,7 +398,7 @@ def run_node(
         except PumaForceError as exc:
             rclpy.logging.get_logger('puma_force_ros').error(f'invalid configuration: {exc}')
             return 2
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
         while rclpy.ok():
             status = done(node) if done is not None else None
