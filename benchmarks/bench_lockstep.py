@@ -83,9 +83,21 @@ def main() -> int:
     domain = args.domain_id
     for setup in args.setups.split(','):
         runs = []
+        failures = []
         for i in range(args.runs):
-            data = run_once(args.scenario, setup, domain, extra, args.profile)
-            domain += 1
+            for attempt in range(3):
+                try:
+                    data = run_once(args.scenario, setup, domain, extra, args.profile)
+                    break
+                except RuntimeError as exc:
+                    # Kept and counted, not hidden: e.g. the tick-0 lockstep stall.
+                    reason = [ln for ln in str(exc).splitlines() if 'error' in ln][:1]
+                    failures.append({'run': i + 1, 'attempt': attempt + 1, 'error': reason})
+                    print(f'{setup:9s} run {i + 1}: FAILED ({reason}); retrying', flush=True)
+                finally:
+                    domain += 1
+            else:
+                raise RuntimeError(f'{setup}: three failed attempts in a row')
             runs.append({
                 'ticks_per_s': data['ticks_per_s'],
                 'plant_run_wall_s': data['plant_run_wall_s'],
@@ -100,13 +112,15 @@ def main() -> int:
                   f'({data["plant_run_wall_s"]:.2f} s for {data["plant_report"]})', flush=True)
         rates = [r['ticks_per_s'] for r in runs]
         results[setup] = {'median_cycles_per_s': statistics.median(rates),
-                          'min': min(rates), 'max': max(rates), 'runs': runs}
+                          'min': min(rates), 'max': max(rates), 'runs': runs,
+                          'failed_attempts': failures}
     print(machine_line(m))
     print(f'lockstep, {args.scenario}, every node its own process, median of {args.runs}:')
     for setup, r in results.items():
         verdict = 'meets' if r['median_cycles_per_s'] >= 1000 else 'MISSES'
         print(f'  {setup:9s} {r["median_cycles_per_s"]:7.1f} cycles/s '
-              f'(min {r["min"]:.1f}, max {r["max"]:.1f}) -> {verdict} target >= 1000')
+              f'(min {r["min"]:.1f}, max {r["max"]:.1f}) -> {verdict} target >= 1000; '
+              f'{len(r["failed_attempts"])} failed attempt(s) retried')
     path = write_result('lockstep', {'machine': m, 'scenario': args.scenario,
                                      'runs_per_setup': args.runs, 'target_cycles_per_s': 1000,
                                      'setups': results})

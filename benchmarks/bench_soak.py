@@ -102,7 +102,7 @@ def main() -> int:
                  'rss_kib': {n: rss_kib(pid) for n, pid in pids.items()},
                  'latency_ms': percentiles_ms(obs['latency_s']),
                  'ticks': obs['ticks'], 'late_ticks': obs['late']}
-            if proc.poll() is not None and obs['ticks'] < 0.5 * args.window * args.rate:
+            if proc.poll() is not None or None in w['rss_kib'].values():
                 break  # the run ended inside this window: a partial sample
             windows.append(w)
             rss = ' '.join(f'{n}={(v or 0) / 1024:.1f}' for n, v in w['rss_kib'].items())
