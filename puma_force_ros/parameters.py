@@ -363,7 +363,10 @@ def _read_parameter_file(path: Path) -> dict[str, dict[str, Any]]:
     try:
         data = yaml.safe_load(text) or {}
     except yaml.YAMLError as exc:
-        raise ConfigurationError(f'parameter file {str(path)!r} is not valid YAML: {exc}') from exc
+        detail = ' '.join(str(exc).split())
+        raise ConfigurationError(
+            f'parameter file {str(path)!r} is not valid YAML: {detail}.'
+        ) from exc
     if not isinstance(data, Mapping):
         raise ConfigurationError(
             f'parameter file {str(path)!r} must map node names to ros__parameters.'

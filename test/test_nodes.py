@@ -49,8 +49,10 @@ class Driver:
     def listen(self, topic: str, msg_type: type) -> list[Any]:
         from puma_force_ros.nodes.node_parameters import LOOP_QOS
 
+        # /diagnostics is volatile: a transient-local reader would not match it
+        qos = _diagnostics_reader_qos() if topic == '/diagnostics' else LOOP_QOS
         self.received[topic] = []
-        self.node.create_subscription(msg_type, topic, self.received[topic].append, LOOP_QOS)
+        self.node.create_subscription(msg_type, topic, self.received[topic].append, qos)
         return self.received[topic]
 
     def talk(self, topic: str, msg_type: type) -> Any:
@@ -58,6 +60,12 @@ class Driver:
 
         self.publishers[topic] = self.node.create_publisher(msg_type, topic, LOOP_QOS)
         return self.publishers[topic]
+
+
+def _diagnostics_reader_qos() -> Any:
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def add(executor: Any, *nodes: Any) -> None:

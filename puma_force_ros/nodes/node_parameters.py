@@ -7,9 +7,9 @@ node's cross-parameter check, and installs a set-parameters callback that refuse
 changes with a reason sentence (the running value stays). The node works from the frozen
 snapshot `NodeParameters.values`.
 
-Scaffolding: the loop QoS (reliable, keep-last 1000), wall-clock (steady) timers that keep
-running without /clock, the 1 Hz /diagnostics publisher (`Health`), and `run_node`, the body
-of every console script's ``main``.
+Scaffolding: the loop QoS (reliable, keep-last 1000, transient local), wall-clock (steady)
+timers that keep running without /clock, the 1 Hz /diagnostics publisher (`Health`), and
+`run_node`, the body of every console script's ``main``.
 """
 
 from __future__ import annotations
@@ -66,11 +66,14 @@ __all__ = [
 OPEN_BOUND = 1.0e300
 
 #: Every topic of the control loop: nothing may be dropped, even when a reader lags.
+#: Transient local: a reader that matches a writer late (discovery is not symmetric, so a
+#: writer can see its reader before the reader sees it) still gets what was published, e.g.
+#: the tick-0 answers at start-up. Volatile readers (ros2 topic echo) remain compatible.
 LOOP_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=1000,
     reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 
 _TYPES = {

@@ -178,6 +178,9 @@ class RecorderNode(Node):
     """
 
     def __init__(self, **kwargs: Any) -> None:
+        # closed until the log is open: a constructor that fails leaves nothing to close
+        self._closed = True
+        self._topics: dict[str, _Topic] = {}
         super().__init__('recorder', **kwargs)
         self._declare_parameters()
         get = self.get_parameter
@@ -201,7 +204,6 @@ class RecorderNode(Node):
             compression=str(get('compression').value),
             metadata=run_metadata(scenario, parameters),
         )
-        self._topics: dict[str, _Topic] = {}
         self._skipped: set[str] = set()
         self._closed = False
         wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -373,7 +375,10 @@ class RecorderNode(Node):
         self._log.close()
         total = sum(self.counts.values())
         detail = ', '.join(f'{name} {count}' for name, count in sorted(self.counts.items()))
-        self.get_logger().info(
+        # after an external shutdown the node's /rosout publisher is gone: log to the console
+        logger = (self.get_logger() if self.context.ok()
+                  else rclpy.logging.get_logger('recorder'))
+        logger.info(
             f'Wrote {total} messages on {len(self._topics)} topics to {self._log.path}'
             + (f': {detail}' if detail else ''))
 
