@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 from pathlib import Path
 import statistics
 import sys
@@ -18,7 +17,7 @@ import time
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from machine import machine_info  # noqa: E402
+from bench_common import machine, machine_line, write_result  # noqa: E402
 
 from puma_force_ros.core.scenario import build_scenario  # noqa: E402
 from puma_force_ros.core.simulator import simulate  # noqa: E402
@@ -29,11 +28,9 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument('--repeats', type=int, default=5)
     p.add_argument('--integrator', nargs='+', default=['rk4', 'semi_implicit_euler'])
-    p.add_argument('--out', type=Path,
-                   default=Path(__file__).resolve().parent / 'results' / 'simulate.json')
     args = p.parse_args()
-    info = machine_info()
-    print(f"machine: {info['cpu']}, {info['cores']} cores, Python {info['python']}")
+    info = machine()
+    print(machine_line(info))
     rows = []
     for name in list_scenarios():
         base = build_scenario(scenario_parameters(name))
@@ -53,10 +50,10 @@ def main() -> int:
                              'realtime_factor': scenario.duration_s / wall})
                 print(f'{name:30s} {integrator:20s} {kind:9s} {scenario.duration_s:4.1f} s '
                       f'in {1000 * wall:7.1f} ms  ->  {scenario.duration_s / wall:6.1f}x')
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({'machine': info, 'control_period_s': 0.005,
-                                    'plant_step_s': 0.001, 'runs': rows}, indent=2))
-    print(f'wrote {args.out}')
+    path = write_result('simulate', {'machine': info, 'control_period_s': 0.005,
+                                     'plant_step_s': 0.001, 'repeats': args.repeats,
+                                     'runs': rows})
+    print(f'wrote {path}')
     return 0
 
 

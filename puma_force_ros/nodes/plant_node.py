@@ -194,11 +194,12 @@ class PlantNode(Node):
     def _publish_state(self) -> None:
         ns = tick_ns(self.tick, self._period_s)
         contact = self.plant.contact()
+        # the longest chains first: wrench -> ft_sensor -> controller, /clock -> trajectory
+        self.contact_publisher.publish(wrench_msg(ns, contact.force))
         self.clock_publisher.publish(clock_msg(ns))
         self.joint_publisher.publish(
             joint_state_msg(ns, self.plant.q, self.plant.qd, self._effort)
         )
-        self.contact_publisher.publish(wrench_msg(ns, contact.force))
         self._published_at = time.monotonic()
         self._waiting_since = self._published_at
 
