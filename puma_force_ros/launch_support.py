@@ -73,7 +73,7 @@ class LogSink:
                 from rich.console import Console
 
                 self._console = Console(file=self._stream, highlight=False, soft_wrap=True)
-            except ImportError:  # pragma: no cover - rich is a dependency here
+            except ImportError:  # rich is optional: plain text without it
                 self._console = None
 
     def register(self, name: str) -> None:
