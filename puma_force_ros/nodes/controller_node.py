@@ -56,8 +56,8 @@ from puma_force_ros.nodes.conversions import (
     wrench_force,
 )
 from puma_force_ros.nodes.node_parameters import (
-    LOOP_QOS,
     Health,
+    LoopEndpoints,
     NodeParameters,
     Rejections,
     routh_cross_check,
@@ -103,14 +103,18 @@ class ControllerNode(Node):
         self.dropped_ticks = 0
         self.gain_updates = 0
         self.resets = 0
-        self.command_publisher = self.create_publisher(
-            Float64MultiArray, '/effort_controller/commands', LOOP_QOS
+        self.endpoints = LoopEndpoints(self)
+        self.command_publisher = self.endpoints.publisher(
+            Float64MultiArray, '/effort_controller/commands'
         )
         self.signal_publishers = {
-            topic: self.create_publisher(Vector3Stamped, topic, LOOP_QOS)
+            topic: self.endpoints.publisher(Vector3Stamped, topic)
             for topic in CONTROLLER_SIGNALS
         }
         self.input_subscriptions: list[Any] = []
+        # refilled and published every tick (publishing serializes them at once)
+        self._command: Float64MultiArray | None = None
+        self._signals: dict[str, Vector3Stamped] | None = None
         self._gate = steady_timer(self, 0.02, self._open_when_matched)
         self.health = Health(self, 'controller', self._health_values, self._health_level)
 
@@ -131,16 +135,14 @@ class ControllerNode(Node):
         if self.command_publisher.get_subscription_count() < 1:
             return
         self._gate.cancel()
-        self.input_subscriptions = [
-            self.create_subscription(JointState, '/joint_states', self.on_joint_states,
-                                     LOOP_QOS),
-            self.create_subscription(WrenchStamped, '/ft_sensor/wrench', self.on_force,
-                                     LOOP_QOS),
-            self.create_subscription(MultiDOFJointTrajectory, '/reference/trajectory',
-                                     self.on_trajectory, LOOP_QOS),
-            self.create_subscription(WrenchStamped, '/reference/wrench',
-                                     self.on_reference_wrench, LOOP_QOS),
-        ]
+        inputs = (
+            (JointState, '/joint_states', self.on_joint_states),
+            (WrenchStamped, '/ft_sensor/wrench', self.on_force),
+            (MultiDOFJointTrajectory, '/reference/trajectory', self.on_trajectory),
+            (WrenchStamped, '/reference/wrench', self.on_reference_wrench),
+        )
+        # one wake-up handles every input already queued (see LoopEndpoints.inputs)
+        self.input_subscriptions = self.endpoints.inputs(inputs)
 
     # ------------------------------------------------------------------ inputs
 
@@ -242,8 +244,10 @@ class ControllerNode(Node):
             self.resumes += 1
             self.get_logger().info(f'all inputs present again at tick {k}; commands resume.')
         ns = stamp_ns(trajectory)
-        self.command_publisher.publish(command_msg(output.tau))
-        for topic, signal in controller_signal_msgs(ns, output).items():
+        self._command = command_msg(output.tau, out=self._command)
+        self.command_publisher.publish(self._command)
+        self._signals = controller_signal_msgs(ns, output, out=self._signals)
+        for topic, signal in self._signals.items():
             self.signal_publishers[topic].publish(signal)
 
     def _drop_through(self, k: int) -> None:
@@ -307,6 +311,7 @@ class ControllerNode(Node):
             'gain_updates': self.gain_updates,
             'resets': self.resets,
             **self.rejections.values(),
+            **self.endpoints.values(),
         }
 
     def _health_level(self) -> tuple[bytes, str]:

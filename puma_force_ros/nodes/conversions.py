@@ -2,9 +2,12 @@
 
 Pure functions: no node, no clock, no rclpy context. Builders (``*_msg``) take a stamp in
 integer nanoseconds of simulated time and numpy arrays in SI units (REP-103), frame
-``base_link``. Readers (``*_arrays``, ``*_force``, ...) validate what they read and raise
-`MessageRejectedError` with a short ``reason`` key (counted by the nodes) and a sentence naming
-the offending values. Nothing non-finite ever leaves a reader.
+``base_link``; given ``out`` (a message the same builder made before) they refill it instead
+of making a new one, as a node publishing every tick does (publishing serializes the message
+at once, and building a message costs more than the publication). Readers (``*_arrays``,
+``*_force``, ...) validate what they read and raise `MessageRejectedError` with a short
+``reason`` key (counted by the nodes) and a sentence naming the offending values. Nothing
+non-finite ever leaves a reader.
 
 Stamps: tick k of a run with control period T_e [s] is stamped ``tick_ns(k, T_e)``;
 ``tick_index`` maps a stamp back to k and refuses stamps off the tick grid, so every node
@@ -185,13 +188,29 @@ def tick_index(ns: int, period_s: float, tolerance_ns: int = 1000) -> int:
     return k
 
 
+def _set_time(stamp: Time, ns: int) -> None:
+    ns = int(ns)
+    if ns < 0:
+        raise ValueError(f'a stamp must be >= 0 ns, got {ns} ns.')
+    stamp.sec, stamp.nanosec = divmod(ns, _NS)
+
+
+def _set_header(header: Header, ns: int, frame_id: str) -> None:
+    _set_time(header.stamp, ns)
+    header.frame_id = frame_id
+
+
 def _header(ns: int, frame_id: str = BASE_FRAME) -> Header:
-    return Header(stamp=ns_to_stamp(ns), frame_id=frame_id)
+    header = Header()
+    _set_header(header, ns, frame_id)
+    return header
 
 
-def clock_msg(ns: int) -> Clock:
+def clock_msg(ns: int, out: Clock | None = None) -> Clock:
     """/clock message at ``ns`` [ns]."""
-    return Clock(clock=ns_to_stamp(ns))
+    msg = Clock() if out is None else out
+    _set_time(msg.clock, ns)
+    return msg
 
 
 def clock_ns(msg: Clock) -> int:
@@ -299,9 +318,15 @@ def finite_vector3(values: Iterable[float], what: str) -> np.ndarray:
     return arr
 
 
-def _vector3(v: np.ndarray) -> Vector3:
-    x, y, z = (float(c) for c in v)
-    return Vector3(x=x, y=y, z=z)
+def _floats(v: Iterable[float]) -> list[float]:
+    """``v`` as a list of Python floats (numpy's ``tolist`` when it is an array)."""
+    if isinstance(v, np.ndarray):
+        return v.astype(float, copy=False).tolist()
+    return [float(c) for c in v]
+
+
+def _set_vector3(msg: Vector3, v: np.ndarray) -> None:
+    msg.x, msg.y, msg.z = _floats(v)
 
 
 def _xyz(v: Vector3) -> tuple[float, float, float]:
@@ -315,9 +340,13 @@ def _check_frame(frame_id: str, what: str) -> None:
         )
 
 
-def vector3_msg(ns: int, v: np.ndarray, frame_id: str = BASE_FRAME) -> Vector3Stamped:
+def vector3_msg(ns: int, v: np.ndarray, frame_id: str = BASE_FRAME,
+                out: Vector3Stamped | None = None) -> Vector3Stamped:
     """Vector3Stamped of ``v`` (3,) stamped ``ns`` [ns]."""
-    return Vector3Stamped(header=_header(ns, frame_id), vector=_vector3(v))
+    msg = Vector3Stamped() if out is None else out
+    _set_header(msg.header, ns, frame_id)
+    _set_vector3(msg.vector, v)
+    return msg
 
 
 def vector3_array(msg: Vector3Stamped) -> np.ndarray:
@@ -330,17 +359,17 @@ def vector3_array(msg: Vector3Stamped) -> np.ndarray:
 
 
 def joint_state_msg(
-    ns: int, q: np.ndarray, qd: np.ndarray, effort: np.ndarray | None = None
+    ns: int, q: np.ndarray, qd: np.ndarray, effort: np.ndarray | None = None,
+    out: JointState | None = None,
 ) -> JointState:
     """/joint_states: q (3,) [rad], qd (3,) [rad/s], effort (3,) [N m] (None: zeros)."""
-    eff = np.zeros(3) if effort is None else effort
-    return JointState(
-        header=_header(ns),
-        name=list(JOINT_NAMES),
-        position=[float(v) for v in q],
-        velocity=[float(v) for v in qd],
-        effort=[float(v) for v in eff],
-    )
+    msg = JointState() if out is None else out
+    _set_header(msg.header, ns, BASE_FRAME)
+    msg.name = list(JOINT_NAMES)
+    msg.position = _floats(q)
+    msg.velocity = _floats(qd)
+    msg.effort = [0.0, 0.0, 0.0] if effort is None else _floats(effort)
+    return msg
 
 
 def joint_state_arrays(msg: JointState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -373,10 +402,15 @@ def joint_state_arrays(msg: JointState) -> tuple[np.ndarray, np.ndarray, np.ndar
 # --------------------------------------------------------------------------- wrench
 
 
-def wrench_msg(ns: int, force: np.ndarray, frame_id: str = BASE_FRAME) -> WrenchStamped:
+def wrench_msg(ns: int, force: np.ndarray, frame_id: str = BASE_FRAME,
+               out: WrenchStamped | None = None) -> WrenchStamped:
     """WrenchStamped with ``force`` (3,) [N] and zero torque, stamped ``ns`` [ns]."""
-    msg = WrenchStamped(header=_header(ns, frame_id))
-    msg.wrench.force = _vector3(force)
+    msg = WrenchStamped() if out is None else out
+    _set_header(msg.header, ns, frame_id)
+    _set_vector3(msg.wrench.force, force)
+    if out is not None:
+        torque = msg.wrench.torque
+        torque.x = torque.y = torque.z = 0.0
     return msg
 
 
@@ -391,19 +425,27 @@ def wrench_force(msg: WrenchStamped) -> np.ndarray:
 
 
 def reference_msgs(
-    ns: int, sample: ReferenceSample
+    ns: int, sample: ReferenceSample,
+    out: tuple[MultiDOFJointTrajectory, WrenchStamped] | None = None,
 ) -> tuple[MultiDOFJointTrajectory, WrenchStamped]:
     """/reference/trajectory and /reference/wrench of ``sample``, both stamped ``ns``."""
-    point = MultiDOFJointTrajectoryPoint(
-        transforms=[Transform(translation=_vector3(sample.x_d), rotation=Quaternion())],
-        velocities=[Twist(linear=_vector3(sample.xd_d))],
-        accelerations=[Twist(linear=_vector3(sample.xdd_d))],
-        time_from_start=Duration(sec=0, nanosec=0),
-    )
-    traj = MultiDOFJointTrajectory(
-        header=_header(ns), joint_names=[REFERENCE_JOINT], points=[point]
-    )
-    return traj, wrench_msg(ns, sample.f_d)
+    if out is None:
+        point = MultiDOFJointTrajectoryPoint(
+            transforms=[Transform(translation=Vector3(), rotation=Quaternion())],
+            velocities=[Twist()],
+            accelerations=[Twist()],
+            time_from_start=Duration(sec=0, nanosec=0),
+        )
+        traj = MultiDOFJointTrajectory(joint_names=[REFERENCE_JOINT], points=[point])
+        wrench = None
+    else:
+        traj, wrench = out
+        point = traj.points[0]
+    _set_header(traj.header, ns, BASE_FRAME)
+    _set_vector3(point.transforms[0].translation, sample.x_d)
+    _set_vector3(point.velocities[0].linear, sample.xd_d)
+    _set_vector3(point.accelerations[0].linear, sample.xdd_d)
+    return traj, wrench_msg(ns, sample.f_d, out=wrench)
 
 
 def reference_sample(
@@ -449,10 +491,14 @@ def reference_sample(
 # --------------------------------------------------------------------------- command
 
 
-def command_msg(tau: np.ndarray) -> Float64MultiArray:
+def command_msg(tau: np.ndarray, out: Float64MultiArray | None = None) -> Float64MultiArray:
     """/effort_controller/commands: tau (3,) [N m], layout [joints, 3, 3]."""
-    msg = Float64MultiArray(data=[float(v) for v in tau])
-    msg.layout.dim = [MultiArrayDimension(label=COMMAND_LABEL, size=3, stride=3)]
+    if out is None:
+        msg = Float64MultiArray()
+        msg.layout.dim = [MultiArrayDimension(label=COMMAND_LABEL, size=3, stride=3)]
+    else:
+        msg = out
+    msg.data = _floats(tau)
     return msg
 
 
@@ -464,10 +510,13 @@ def command_array(msg: Float64MultiArray) -> np.ndarray:
 # --------------------------------------------------------------------------- controller
 
 
-def controller_signal_msgs(ns: int, output: ControllerOutput) -> dict[str, Vector3Stamped]:
+def controller_signal_msgs(
+    ns: int, output: ControllerOutput, out: Mapping[str, Vector3Stamped] | None = None
+) -> dict[str, Vector3Stamped]:
     """{topic: Vector3Stamped} of the controller's internal signals, stamped ``ns``."""
     return {
-        topic: vector3_msg(ns, getattr(output, name)) for topic, name in CONTROLLER_SIGNALS.items()
+        topic: vector3_msg(ns, getattr(output, name), out=None if out is None else out[topic])
+        for topic, name in CONTROLLER_SIGNALS.items()
     }
 
 

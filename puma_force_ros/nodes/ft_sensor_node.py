@@ -36,8 +36,8 @@ from puma_force_ros.nodes.conversions import (
     wrench_msg,
 )
 from puma_force_ros.nodes.node_parameters import (
-    LOOP_QOS,
     Health,
+    LoopEndpoints,
     NodeParameters,
     Rejections,
     run_node,
@@ -66,8 +66,10 @@ class FtSensorNode(Node):
         self.received = 0
         self.published = 0
         self.model_restarts = 0
-        self.publisher = self.create_publisher(WrenchStamped, '/ft_sensor/wrench', LOOP_QOS)
+        self.endpoints = LoopEndpoints(self)
+        self.publisher = self.endpoints.publisher(WrenchStamped, '/ft_sensor/wrench')
         self.subscription = None
+        self._message: WrenchStamped | None = None  # refilled every tick
         self._gate = steady_timer(self, 0.02, self._open_when_matched)
         self.health = Health(self, 'ft_sensor', self._health_values)
 
@@ -75,8 +77,8 @@ class FtSensorNode(Node):
         if self.publisher.get_subscription_count() < 1:
             return
         self._gate.cancel()
-        self.subscription = self.create_subscription(
-            WrenchStamped, '/contact/wrench', self.on_contact_wrench, LOOP_QOS
+        (self.subscription,) = self.endpoints.inputs(
+            [(WrenchStamped, '/contact/wrench', self.on_contact_wrench)]
         )
 
     def on_contact_wrench(self, msg: WrenchStamped) -> None:
@@ -90,7 +92,8 @@ class FtSensorNode(Node):
             self.rejections('/contact/wrench', exc)
             return
         self.guard.accept(ns)
-        self.publisher.publish(wrench_msg(ns, self.sensor.measure(force)))
+        self._message = wrench_msg(ns, self.sensor.measure(force), out=self._message)
+        self.publisher.publish(self._message)
         self.published += 1
 
     def _on_parameters_changed(self, changed: dict[str, Any]) -> None:
@@ -104,6 +107,7 @@ class FtSensorNode(Node):
             'published': self.published,
             'model_restarts': self.model_restarts,
             **self.rejections.values(),
+            **self.endpoints.values(),
         }
 
 

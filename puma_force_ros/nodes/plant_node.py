@@ -71,8 +71,8 @@ from puma_force_ros.nodes.conversions import (
     wrench_msg,
 )
 from puma_force_ros.nodes.node_parameters import (
-    LOOP_QOS,
     Health,
+    LoopEndpoints,
     NodeParameters,
     Rejections,
     run_node,
@@ -128,14 +128,15 @@ class PlantNode(Node):
         self._latency_sum_s = 0.0
         self._latency_count = 0
 
-        self.clock_publisher = self.create_publisher(Clock, '/clock', LOOP_QOS)
-        self.joint_publisher = self.create_publisher(JointState, '/joint_states', LOOP_QOS)
-        self.contact_publisher = self.create_publisher(
-            WrenchStamped, '/contact/wrench', LOOP_QOS
+        self.endpoints = LoopEndpoints(self)
+        self.clock_publisher = self.endpoints.publisher(Clock, '/clock')
+        self.joint_publisher = self.endpoints.publisher(JointState, '/joint_states')
+        self.contact_publisher = self.endpoints.publisher(WrenchStamped, '/contact/wrench')
+        (self.command_subscription,) = self.endpoints.inputs(
+            [(Float64MultiArray, '/effort_controller/commands', self.on_command)]
         )
-        self.command_subscription = self.create_subscription(
-            Float64MultiArray, '/effort_controller/commands', self.on_command, LOOP_QOS
-        )
+        # refilled and published every tick (publishing serializes them at once)
+        self._messages = (WrenchStamped(), Clock(), JointState())
         self._gate = steady_timer(self, 0.02, self._start_when_matched)
         self._loop_timer = None
         self._watchdog = None
@@ -195,10 +196,11 @@ class PlantNode(Node):
         ns = tick_ns(self.tick, self._period_s)
         contact = self.plant.contact()
         # the longest chains first: wrench -> ft_sensor -> controller, /clock -> trajectory
-        self.contact_publisher.publish(wrench_msg(ns, contact.force))
-        self.clock_publisher.publish(clock_msg(ns))
+        out = self._messages
+        self.contact_publisher.publish(wrench_msg(ns, contact.force, out=out[0]))
+        self.clock_publisher.publish(clock_msg(ns, out=out[1]))
         self.joint_publisher.publish(
-            joint_state_msg(ns, self.plant.q, self.plant.qd, self._effort)
+            joint_state_msg(ns, self.plant.q, self.plant.qd, self._effort, out=out[2])
         )
         self._published_at = time.monotonic()
         self._waiting_since = self._published_at
@@ -324,6 +326,7 @@ class PlantNode(Node):
             'command_latency_mean_ms': 1e3 * mean,
             'command_latency_max_ms': 1e3 * self.latency_max_s,
             **self.rejections.values(),
+            **self.endpoints.values(),
         }
 
     def _health_level(self) -> tuple[bytes, str]:

@@ -35,8 +35,8 @@ from puma_force_ros.nodes.conversions import (
     reference_msgs,
 )
 from puma_force_ros.nodes.node_parameters import (
-    LOOP_QOS,
     Health,
+    LoopEndpoints,
     NodeParameters,
     Rejections,
     run_node,
@@ -63,13 +63,14 @@ class TrajectoryNode(Node):
         self.rejections = Rejections(self)
         self.received = 0
         self.published = 0
-        self.trajectory_publisher = self.create_publisher(
-            MultiDOFJointTrajectory, '/reference/trajectory', LOOP_QOS
+        self.endpoints = LoopEndpoints(self)
+        self.trajectory_publisher = self.endpoints.publisher(
+            MultiDOFJointTrajectory, '/reference/trajectory'
         )
-        self.wrench_publisher = self.create_publisher(
-            WrenchStamped, '/reference/wrench', LOOP_QOS
-        )
+        self.wrench_publisher = self.endpoints.publisher(WrenchStamped, '/reference/wrench')
         self.subscription = None
+        # refilled every tick (publishing serializes them at once)
+        self._messages: tuple[MultiDOFJointTrajectory, WrenchStamped] | None = None
         self._gate = steady_timer(self, 0.02, self._open_when_matched)
         self.health = Health(self, 'trajectory', self._health_values)
 
@@ -80,7 +81,7 @@ class TrajectoryNode(Node):
         ):
             return
         self._gate.cancel()
-        self.subscription = self.create_subscription(Clock, '/clock', self.on_clock, LOOP_QOS)
+        (self.subscription,) = self.endpoints.inputs([(Clock, '/clock', self.on_clock)])
 
     def on_clock(self, msg: Clock) -> None:
         """Publish the reference of tick k when /clock reaches t_k."""
@@ -92,7 +93,9 @@ class TrajectoryNode(Node):
             self.rejections('/clock', exc)
             return
         self.guard.accept(ns)
-        trajectory, wrench = reference_msgs(ns, self.reference.sample(k * self._period_s))
+        self._messages = reference_msgs(ns, self.reference.sample(k * self._period_s),
+                                        out=self._messages)
+        trajectory, wrench = self._messages
         self.trajectory_publisher.publish(trajectory)
         self.wrench_publisher.publish(wrench)
         self.published += 1
@@ -102,6 +105,7 @@ class TrajectoryNode(Node):
             'received': self.received,
             'published': self.published,
             **self.rejections.values(),
+            **self.endpoints.values(),
         }
 
 
