@@ -345,7 +345,8 @@ class Puma3Arm:
 
     def _mcg(self, q2: float, q3: float, qd1: float, qd2: float,
              qd3: float) -> tuple[float, ...]:
-        """Return M (6 unique entries), C qd (3) and g2, g3 as floats (g1 = 0)."""
+        """Return M (6 unique entries), C qd (3), g2, g3 (g1 = 0), and the dM/dq entries
+        (d11, d12, p, e11, qq) as floats (see `_inertia_derivatives`)."""
         s2, c2 = math.sin(q2), math.cos(q2)
         s3, c3 = math.sin(q3), math.cos(q3)
         s23, c23 = math.sin(q2 + q3), math.cos(q2 + q3)
@@ -405,7 +406,7 @@ class Puma3Arm:
 
         g2 = -(self._g_m2 * rho2 + self._g_m3 * rho3)
         g3 = -self._g_m3 * u
-        return m11, m12, m13, m22, m23, m33, cq1, cq2, cq3, g2, g3
+        return m11, m12, m13, m22, m23, m33, cq1, cq2, cq3, g2, g3, d11, d12, p, e11, qq
 
     def inertia(self, q: np.ndarray) -> np.ndarray:
         """Return the (3, 3) symmetric positive definite inertia matrix M(q) [kg m^2].
@@ -445,30 +446,9 @@ class Puma3Arm:
     def _inertia_derivatives(self, q2: float, q3: float) -> tuple[np.ndarray, np.ndarray]:
         """Return (dM/dq2, dM/dq3), each (3, 3) [kg m^2/rad]; M does not depend on q1.
 
-        The same closed-form pieces as in `_mcg`, kept as matrices for `coriolis`.
+        The entries `_mcg` computes, arranged as matrices for `coriolis`.
         """
-        s2, c2 = math.sin(q2), math.cos(q2)
-        s3, c3 = math.sin(q3), math.cos(q3)
-        s23, c23 = math.sin(q2 + q3), math.cos(q2 + q3)
-        ex, ey = self._ex, self._ey
-        m2, m3 = self._m2, self._m3
-        rho2 = self._cx2 * c2 - self._cy2 * s2
-        zeta2 = -(self._cx2 * s2 + self._cy2 * c2)
-        ixx, iyy, ixy, ixz, iyz = self._i2
-        k2p = 2.0 * (ixx - iyy) * s2 * c2 + 2.0 * ixy * (c2 * c2 - s2 * s2)
-        l2p = iyz * s2 - ixz * c2
-        u = ex * c23 - ey * s23
-        w = -(ex * s23 + ey * c23)
-        rho3 = _A2 * c2 + u
-        zeta3 = w - _A2 * s2
-        ixx, iyy, ixy, ixz, iyz = self._i3
-        k3p = 2.0 * (ixx - iyy) * s23 * c23 + 2.0 * ixy * (c23 * c23 - s23 * s23)
-        l3p = iyz * s23 - ixz * c23
-        p = self._m3h3 * u + l3p
-        d11 = 2.0 * (m2 * rho2 * zeta2 + m3 * rho3 * zeta3) + k2p + k3p
-        d12 = self._m2h2 * rho2 + l2p + self._m3h3 * rho3 + l3p
-        e11 = 2.0 * m3 * rho3 * w + k3p
-        qq = -self._m3a2 * (ex * s3 + ey * c3)
+        d11, d12, p, e11, qq = self._mcg(q2, q3, 0.0, 0.0, 0.0)[11:]
         dm2 = np.array(((d11, d12, p), (d12, 0.0, 0.0), (p, 0.0, 0.0)))
         dm3 = np.array(((e11, p, p), (p, 2.0 * qq, qq), (p, qq, 0.0)))
         return dm2, dm3
@@ -496,7 +476,7 @@ class Puma3Arm:
             (3,) joint angles [rad].
         """
         _, q2, q3 = _vec3(q, 'q')
-        g2, g3 = self._mcg(q2, q3, 0.0, 0.0, 0.0)[9:]
+        g2, g3 = self._mcg(q2, q3, 0.0, 0.0, 0.0)[9:11]
         return np.array((0.0, g2, g3))
 
     def friction(self, qd: np.ndarray) -> np.ndarray:
@@ -525,7 +505,7 @@ class Puma3Arm:
         """
         _, q2, q3 = _vec3(q, 'q')
         qd1, qd2, qd3 = _vec3(qd, 'qd')
-        m11, m12, m13, m22, m23, m33, cq1, cq2, cq3, g2, g3 = self._mcg(q2, q3, qd1, qd2, qd3)
+        m11, m12, m13, m22, m23, m33, cq1, cq2, cq3, g2, g3 = self._mcg(q2, q3, qd1, qd2, qd3)[:11]
         return (np.array(((m11, m12, m13), (m12, m22, m23), (m13, m23, m33))),
                 np.array((cq1, cq2, cq3)), np.array((0.0, g2, g3)))
 
@@ -612,7 +592,7 @@ class Puma3Arm:
         r = b1 + _D23 * y1
         y2 = (-u * r - w * a3) / det2
         y3 = (zeta * a3 + rho * r) / det2
-        m11, m12, m13, m22, m23, m33, cq1, cq2, cq3, g2, g3 = self._mcg(q2, q3, qd1, qd2, qd3)
+        m11, m12, m13, m22, m23, m33, cq1, cq2, cq3, g2, g3 = self._mcg(q2, q3, qd1, qd2, qd3)[:11]
         t1 = m11 * y1 + m12 * y2 + m13 * y3 + cq1
         t2 = m12 * y1 + m22 * y2 + m23 * y3 + cq2 + g2
         t3 = m13 * y1 + m23 * y2 + m33 * y3 + cq3 + g3
@@ -638,7 +618,7 @@ class Puma3Arm:
         Arguments are q [rad], qd [rad/s], tau [N m] and f_ext [N] component by component;
         returns qdd [rad/s^2].
         """
-        m11, m12, m13, m22, m23, m33, cq1, cq2, cq3, g2, g3 = self._mcg(q2, q3, qd1, qd2, qd3)
+        m11, m12, m13, m22, m23, m33, cq1, cq2, cq3, g2, g3 = self._mcg(q2, q3, qd1, qd2, qd3)[:11]
         fv, fc = self._fv, self._fc
         b1 = t1 - cq1 - fv[0] * qd1 - fc[0] * _sign(qd1)
         b2 = t2 - cq2 - g2 - fv[1] * qd2 - fc[1] * _sign(qd2)
