@@ -410,23 +410,27 @@ class LoopEndpoints:
         return {'incompatible_qos': self.incompatible_qos}
 
 
-def take_queued(subscription: Subscription, callback: Callable[[Any], None],
-                limit: int | None = None) -> int:
+def take_queued(subscription: Subscription, callback: Callable[..., None],
+                limit: int | None = None, *, raw: bool = False) -> int:
     """Call ``callback(msg)`` on each message already queued on ``subscription``, taken
     directly (no executor wake-up per message), at most ``limit``; returns how many.
 
-    The executor may still hold a ready event for a message taken here: its own take then
-    comes back empty and it calls nothing.
+    With ``raw`` the messages are taken serialized and the callback gets
+    ``(bytes, message_info)``. The executor may still hold a ready event for a message taken
+    here: its own take then comes back empty and it calls nothing.
     """
     taken = 0
     with subscription.handle:
         take = subscription.handle.take_message
         msg_type = subscription.msg_type
         while limit is None or taken < limit:
-            result = take(msg_type, False)
+            result = take(msg_type, raw)
             if result is None:
                 break
-            callback(result[0])
+            if raw:
+                callback(result[0], result[1])
+            else:
+                callback(result[0])
             taken += 1
     return taken
 

@@ -76,6 +76,7 @@ from puma_force_ros.io.mcap_log import McapLogWriter
 from puma_force_ros.io.msgdefs import message_definition
 from puma_force_ros.io.offline import PUBLISHER_DEPTH, message_class, run_metadata
 from puma_force_ros.io.qos import qos_yaml
+from puma_force_ros.nodes.node_parameters import take_queued
 from puma_force_ros.parameters import node_specs
 
 __all__ = ['RecorderNode', 'main', 'stamp_reader']
@@ -328,18 +329,8 @@ class RecorderNode(Node):
 
     def _drain(self, entry: _Topic, limit: int | None) -> int:
         """Take queued messages of one topic directly (no executor round trip)."""
-        subscription = entry.subscription
-        taken = 0
-        with subscription.handle:
-            take = subscription.handle.take_message
-            msg_type = subscription.msg_type
-            while limit is None or taken < limit:
-                result = take(msg_type, True)
-                if result is None:
-                    break
-                self._write(entry, result[0], result[1])
-                taken += 1
-        return taken
+        return take_queued(entry.subscription,
+                           lambda data, info: self._write(entry, data, info), limit, raw=True)
 
     # ------------------------------------------------------------------ output
 
