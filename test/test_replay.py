@@ -105,9 +105,13 @@ def offline_log(tmp_path: Path) -> Path:
 
 
 def _timing_errors(log_ns: list[int], received_ns: list[int], rate: float) -> np.ndarray:
-    log_rel = (np.array(log_ns) - log_ns[0]) / rate
-    got_rel = np.array(received_ns) - received_ns[0]
-    return np.abs(got_rel - log_rel) / 1e9
+    """|receive time - scaled log time| [s] after removing the median offset.
+
+    Anchored on the median rather than the first message: a first sample repaired by a
+    reliable retransmission (tens of ms) arrives late and would shift every other error.
+    """
+    offset = np.array(received_ns) - (np.array(log_ns) - log_ns[0]) / rate
+    return np.abs(offset - np.median(offset)) / 1e9
 
 
 @pytest.mark.parametrize('rate', [1.0, 2.0])
