@@ -23,6 +23,31 @@ if TYPE_CHECKING:
 SAFE_DOMAIN_IDS: tuple[int, ...] = tuple(range(1, 102)) + tuple(range(215, 233))
 
 
+def _pool_from_env() -> tuple[int, ...]:
+    """The safe ids, narrowed by ``PUMA_FORCE_ROS_TEST_DOMAINS`` (e.g. ``1-30``) if set.
+
+    Two test sessions running side by side on one machine then never share a domain.
+    """
+    text = os.environ.get('PUMA_FORCE_ROS_TEST_DOMAINS', '').strip()
+    if not text:
+        return SAFE_DOMAIN_IDS
+    low, _, high = text.partition('-')
+    try:
+        wanted = set(range(int(low), int(high or low) + 1))
+    except ValueError:
+        raise ValueError(
+            f'PUMA_FORCE_ROS_TEST_DOMAINS must look like 1-30, got {text!r}.') from None
+    pool = tuple(i for i in SAFE_DOMAIN_IDS if i in wanted)
+    if len(pool) < 2:
+        raise ValueError(
+            f'PUMA_FORCE_ROS_TEST_DOMAINS={text!r} leaves fewer than two safe domain ids; '
+            f'choose a range within 1-101 or 215-232.')
+    return pool
+
+
+TEST_DOMAIN_IDS: tuple[int, ...] = _pool_from_env()
+
+
 def private_session_domain_id() -> int:
     """Return a random domain id for a test session, different on each call in general.
 
@@ -31,7 +56,7 @@ def private_session_domain_id() -> int:
     int
         A member of `SAFE_DOMAIN_IDS`.
     """
-    return random.SystemRandom().choice(SAFE_DOMAIN_IDS)
+    return random.SystemRandom().choice(TEST_DOMAIN_IDS)
 
 
 def domain_id_sequence(session_domain_id: int) -> Iterator[int]:
@@ -51,9 +76,9 @@ def domain_id_sequence(session_domain_id: int) -> Iterator[int]:
     int
         The next domain id.
     """
-    pool = [i for i in SAFE_DOMAIN_IDS if i != session_domain_id]
+    pool = [i for i in TEST_DOMAIN_IDS if i != session_domain_id]
     start = (
-        SAFE_DOMAIN_IDS.index(session_domain_id) if session_domain_id in SAFE_DOMAIN_IDS else 0
+        TEST_DOMAIN_IDS.index(session_domain_id) if session_domain_id in TEST_DOMAIN_IDS else 0
     )
     rotated = pool[start:] + pool[:start]
     return itertools.cycle(rotated)
