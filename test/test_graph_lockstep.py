@@ -80,7 +80,7 @@ class Probe:
         import rclpy
 
         from puma_force_ros.nodes.conversions import TOPICS, message_class
-        from puma_force_ros.nodes.node_parameters import LOOP_QOS
+        from puma_force_ros.nodes.endpoints import LOOP_QOS
 
         self.node = rclpy.create_node('probe', context=context)
         self.messages: dict[str, list[Any]] = {}

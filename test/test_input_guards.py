@@ -213,7 +213,7 @@ def plant_node(ros_context: Any) -> Any:
 def test_controller_callbacks_never_publish_non_finite(controller_node: Any, data: Any) -> None:
     from puma_force_ros.core.reference import ReferenceSample
     from puma_force_ros.nodes import conversions as conv
-    from puma_force_ros.nodes.node_parameters import Rejections
+    from puma_force_ros.nodes.runtime import Rejections
 
     node = controller_node
     node.reset()
@@ -253,7 +253,7 @@ def test_plant_never_integrates_or_publishes_non_finite(
 ) -> None:
     from std_msgs.msg import Float64MultiArray
 
-    from puma_force_ros.nodes.node_parameters import Rejections
+    from puma_force_ros.nodes.runtime import Rejections
 
     node = plant_node
     node.reset()
@@ -281,8 +281,8 @@ def test_bad_messages_through_real_subscriptions(ros_context: Any, executor: Any
     from geometry_msgs.msg import WrenchStamped
 
     from puma_force_ros.nodes import conversions as conv
+    from puma_force_ros.nodes.endpoints import LOOP_QOS
     from puma_force_ros.nodes.ft_sensor_node import FtSensorNode
-    from puma_force_ros.nodes.node_parameters import LOOP_QOS
 
     node = FtSensorNode(context=ros_context, parameter_overrides=_params('ft_sensor'))
     import rclpy

@@ -47,7 +47,7 @@ class Driver:
         self.publishers: dict[str, Any] = {}
 
     def listen(self, topic: str, msg_type: type) -> list[Any]:
-        from puma_force_ros.nodes.node_parameters import LOOP_QOS
+        from puma_force_ros.nodes.endpoints import LOOP_QOS
 
         # /diagnostics is volatile: a transient-local reader would not match it
         qos = _diagnostics_reader_qos() if topic == '/diagnostics' else LOOP_QOS
@@ -56,7 +56,7 @@ class Driver:
         return self.received[topic]
 
     def talk(self, topic: str, msg_type: type) -> Any:
-        from puma_force_ros.nodes.node_parameters import LOOP_QOS
+        from puma_force_ros.nodes.endpoints import LOOP_QOS
 
         self.publishers[topic] = self.node.create_publisher(msg_type, topic, LOOP_QOS)
         return self.publishers[topic]
@@ -452,6 +452,10 @@ def test_nodes_read_the_shipped_parameter_files(ros_domain_id: int, scenario: st
     ('plant_node', ['-p', 'duration_s:=2'], ['duration_s', 'type']),
     ('ft_sensor_node', ['-p', 'noise_std_n:=-1.0'], ['noise_std_n', 'range']),
     ('trajectory_node', ['-p', 'path.speeed_m_per_s:=1.0'], ['path.speeed_m_per_s']),
+    ('recorder_node', ['-p', "topics:=['/joint_states', '(']"],
+     ['recorder.topics', 'regular expression', "'('"]),
+    ('recorder_node', ['-p', 'flush_period_s:=0.0'], ['flush_period_s', 'range']),
+    ('recorder_node', ['-p', 'compresion:=lz4'], ['compresion']),
 ])
 def test_invalid_start_up_parameters_exit_2_with_one_error(
     ros_domain_id: int, module: str, args: list[str], words: list[str]

@@ -55,15 +55,17 @@ from puma_force_ros.nodes.conversions import (
     stamp_ns,
     wrench_force,
 )
+from puma_force_ros.nodes.endpoints import LoopEndpoints
 from puma_force_ros.nodes.node_parameters import (
-    Health,
-    LoopEndpoints,
     NodeParameters,
-    Rejections,
     routh_cross_check,
+    use_sim_time_by_default,
+)
+from puma_force_ros.nodes.runtime import (
+    Health,
+    Rejections,
     run_node,
     steady_timer,
-    use_sim_time_by_default,
 )
 
 __all__ = ['ControllerNode', 'main']

@@ -35,14 +35,16 @@ from puma_force_ros.nodes.conversions import (
     wrench_force,
     wrench_msg,
 )
+from puma_force_ros.nodes.endpoints import LoopEndpoints
 from puma_force_ros.nodes.node_parameters import (
-    Health,
-    LoopEndpoints,
     NodeParameters,
+    use_sim_time_by_default,
+)
+from puma_force_ros.nodes.runtime import (
+    Health,
     Rejections,
     run_node,
     steady_timer,
-    use_sim_time_by_default,
 )
 
 __all__ = ['FtSensorNode', 'main']

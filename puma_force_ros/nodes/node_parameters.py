@@ -1,22 +1,17 @@
-"""Parameters of a node from the schema, and the scaffolding the four nodes share.
+"""A node's parameters from the schema: declared, validated, guarded while it runs.
 
-Parameters: `NodeParameters` declares every parameter of ``parameters.node_specs(node)``
-(plus node-local extras) with a ``ParameterDescriptor`` (description, range, read-only),
-reads the values back, validates them with ``parameters.validate_node_parameters`` and a
-node's cross-parameter check, and installs a set-parameters callback that refuses invalid
+`NodeParameters` declares every parameter of ``parameters.node_specs(node)`` (plus node-local
+extras) with a ``ParameterDescriptor`` (description, range, read-only), reads the values back,
+validates them with ``parameters.validate_node_parameters`` and a node's cross-parameter check
+(e.g. `routh_cross_check`), and installs a set-parameters callback that refuses invalid
 changes with a reason sentence (the running value stays). The node works from the frozen
 snapshot `NodeParameters.values`.
-
-Scaffolding: the loop QoS (reliable, keep-last 1000, transient local), wall-clock (steady)
-timers that keep running without /clock, the 1 Hz /diagnostics publisher (`Health`), and
-`run_node`, the body of every console script's ``main``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Mapping
 import math
-import os
 from types import MappingProxyType
 from typing import Any
 
@@ -27,74 +22,30 @@ from rcl_interfaces.msg import (
     ParameterType,
     SetParametersResult,
 )
-import rclpy
-from rclpy.clock import Clock, ClockType
-from rclpy.event_handler import (
-    PublisherEventCallbacks,
-    QoSRequestedIncompatibleQoSInfo,
-    SubscriptionEventCallbacks,
-)
 from rclpy.exceptions import (
     InvalidParameterTypeException,
     InvalidParameterValueException,
     ParameterException,
 )
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.publisher import Publisher
-from rclpy.qos import (
-    DurabilityPolicy,
-    HistoryPolicy,
-    QoSProfile,
-    ReliabilityPolicy,
-    qos_policy_name_from_kind,
-)
-from rclpy.subscription import Subscription
-from rclpy.time_source import TimeSource
-from rclpy.timer import Timer
 
 from puma_force_ros.core.control import Gains, check_routh
 from puma_force_ros.errors import ConfigurationError, PumaForceError
-from puma_force_ros.nodes.conversions import (
-    MessageRejectedError,
-    RejectionCounter,
-    diagnostic_array_msg,
-)
 from puma_force_ros.parameters import ParameterSpec, node_specs, validate_node_parameters
 
 __all__ = [
-    'LOOP_QOS',
     'OPEN_BOUND',
-    'Health',
-    'LoopEndpoints',
+    'CrossCheck',
     'NodeParameters',
-    'Rejections',
     'descriptor',
+    'parameter_overrides',
     'routh_cross_check',
-    'run_node',
-    'steady_timer',
-    'clock_subscription',
-    'take_queued',
     'use_sim_time_by_default',
 ]
 
-#: At most this many queued messages of one topic are taken per executor wake-up.
-QUEUED_BATCH = 16
-
 #: Stand-in for an open side of a floating-point range (rclpy needs finite bounds).
 OPEN_BOUND = 1.0e300
-
-#: Every topic of the control loop: nothing may be dropped, even when a reader lags.
-#: Transient local: a reader that matches a writer late (discovery is not symmetric, so a
-#: writer can see its reader before the reader sees it) still gets what was published, e.g.
-#: the tick-0 answers at start-up. Volatile readers (ros2 topic echo) remain compatible.
-LOOP_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1000,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
 
 _TYPES = {
     'bool': ParameterType.PARAMETER_BOOL,
@@ -205,7 +156,7 @@ class NodeParameters:
         try:
             self._node.declare_parameter(spec.name, default, descriptor(spec))
         except InvalidParameterTypeException as exc:
-            given = self._node._parameter_overrides.get(spec.name)
+            given = parameter_overrides(self._node).get(spec.name)
             shown = given.value if given is not None else '?'
             raise ConfigurationError(
                 f'parameter {self._node_name}.{spec.name} = {shown!r} has the wrong type; '
@@ -221,7 +172,7 @@ class NodeParameters:
             ) from exc
 
     def _check_overrides(self) -> None:
-        overrides = getattr(self._node, '_parameter_overrides', {})
+        overrides = parameter_overrides(self._node)
         unknown = sorted(
             name
             for name in overrides
@@ -296,276 +247,20 @@ class NodeParameters:
             listener(changed)
 
 
-class Rejections:
-    """Counts rejected input messages per reason and logs them, throttled.
-
-    Parameters
-    ----------
-    node : Node
-        Whose logger to use.
-    throttle_s : float
-        At most one log line per this many seconds per reason.
-    """
-
-    def __init__(self, node: Node, throttle_s: float = 1.0) -> None:
-        self._node = node
-        self._throttle_s = throttle_s
-        self.counter = RejectionCounter()
-
-    def __call__(self, topic: str, exc: MessageRejectedError) -> None:
-        """Count and log one rejected message of ``topic``."""
-        self.counter.add(exc.reason)
-        self._node.get_logger().warning(
-            f'rejected a message on {topic} ({exc.reason}, {self.counter.counts[exc.reason]} '
-            f'so far): {exc}',
-            throttle_duration_sec=self._throttle_s,
-        )
-
-    def values(self) -> dict[str, int]:
-        """{'rejected_total': n, 'rejected_<reason>': n, ...} for /diagnostics."""
-        out = {'rejected_total': self.counter.total}
-        out.update({f'rejected_{k}': v for k, v in self.counter.counts.items()})
-        return out
-
-
-class LoopEndpoints:
-    """Creates a node's publishers and subscriptions with as few QoS event handlers as
-    possible: every handler is one more entity the executor's wait set is rebuilt with on each
-    wake-up.
-
-    Publishers get none. Each subscription of the control loop keeps one, for a requested
-    incompatible QoS: an incompatible publisher on a loop topic would silently stall the loop,
-    so it is logged (as rclpy's default handler does) and counted (`values`, /diagnostics).
-    The subscription side sees every publisher of the loop's topics; a reader that a loop
-    writer cannot serve (e.g. ``ros2 topic echo`` with an incompatible profile) is reported by
-    that reader's own tool.
-
-    Parameters
-    ----------
-    node : Node
-        The node to create the endpoints on.
-    """
-
-    def __init__(self, node: Node) -> None:
-        self._node = node
-        self.incompatible_qos = 0
-        self._inputs: list[tuple[Subscription, Callable[[Any], None]]] = []
-
-    def publisher(self, msg_type: type, topic: str, qos: QoSProfile | int = LOOP_QOS
-                  ) -> Publisher:
-        """A publisher without QoS event handlers."""
-        return self._node.create_publisher(
-            msg_type, topic, qos,
-            event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
-
-    def subscription(self, msg_type: type, topic: str, callback: Callable[[Any], None],
-                     qos: QoSProfile = LOOP_QOS) -> Subscription:
-        """A subscription whose only event handler reports an incompatible publisher."""
-        def incompatible(event: QoSRequestedIncompatibleQoSInfo) -> None:
-            self.incompatible_qos += 1
-            policy = qos_policy_name_from_kind(event.last_policy_kind)
-            self._node.get_logger().warning(
-                f'a publisher on {topic} offers a QoS incompatible with this subscription '
-                f'(last incompatible policy: {policy}); its messages do not arrive.')
-
-        return self._node.create_subscription(
-            msg_type, topic, callback, qos,
-            event_callbacks=SubscriptionEventCallbacks(
-                incompatible_qos=incompatible, use_default_callbacks=False))
-
-    def inputs(self, specs: Iterable[tuple[type, str, Callable[[Any], None]]]
-               ) -> list[Subscription]:
-        """Subscribe the node's loop inputs, ``(msg_type, topic, handler)`` each.
-
-        The callback of each runs ``handler`` on its message, then `take_queued`: whatever
-        is already queued on the node's inputs and on its /clock (use_sim_time) is handled in
-        the same executor wake-up instead of one wake-up per message.
-        """
-        specs = list(specs)
-        subscriptions = [
-            self.subscription(msg_type, topic, self._batched(handler))
-            for msg_type, topic, handler in specs
-        ]
-        self._inputs.extend(
-            (subscription, handler) for subscription, (_, _, handler) in zip(subscriptions, specs))
-        return subscriptions
-
-    def _batched(self, handler: Callable[[Any], None]) -> Callable[[Any], None]:
-        def callback(msg: Any) -> None:
-            take_clock(self._node)  # the present first: the stamp guards compare with it
-            handler(msg)
-            self.take_queued()
-        return callback
-
-    def take_queued(self, limit: int = QUEUED_BATCH) -> int:
-        """Handle what is already queued on /clock (use_sim_time) and on each input (at most
-        ``limit`` per topic) now; returns how many messages were taken."""
-        taken = take_clock(self._node, limit)
-        for subscription, handler in self._inputs:
-            taken += take_queued(subscription, handler, limit)
-        return taken
-
-    def values(self) -> dict[str, int]:
-        """{'incompatible_qos': n} for /diagnostics."""
-        return {'incompatible_qos': self.incompatible_qos}
-
-
-def take_queued(subscription: Subscription, callback: Callable[..., None],
-                limit: int | None = None, *, raw: bool = False) -> int:
-    """Call ``callback(msg)`` on each message already queued on ``subscription``, taken
-    directly (no executor wake-up per message), at most ``limit``; returns how many.
-
-    With ``raw`` the messages are taken serialized and the callback gets
-    ``(bytes, message_info)``. The executor may still hold a ready event for a message taken
-    here: its own take then comes back empty and it calls nothing.
-    """
-    taken = 0
-    with subscription.handle:
-        take = subscription.handle.take_message
-        msg_type = subscription.msg_type
-        while limit is None or taken < limit:
-            result = take(msg_type, raw)
-            if result is None:
-                break
-            if raw:
-                callback(result[0], result[1])
-            else:
-                callback(result[0])
-            taken += 1
-    return taken
-
-
-def clock_subscription(node: Node) -> Subscription | None:
-    """The /clock subscription rclpy's ``TimeSource`` holds while use_sim_time is on, or None.
-
-    Looked up on each call: the time source replaces it when use_sim_time changes.
-    """
-    for subscription in node.subscriptions:
-        if isinstance(getattr(subscription.callback, '__self__', None), TimeSource):
-            return subscription
-    return None
-
-
-def take_clock(node: Node, limit: int = QUEUED_BATCH) -> int:
-    """Pass the /clock messages already queued to the node's time source now (so they need
-    no executor wake-up of their own); returns how many."""
-    subscription = clock_subscription(node)
-    if subscription is None:
-        return 0
-    return take_queued(subscription, subscription.callback, limit)
-
-
 def use_sim_time_by_default(node: Node) -> None:
     """Turn ``use_sim_time`` on (the plant's /clock) unless the launch set it explicitly."""
-    if 'use_sim_time' not in getattr(node, '_parameter_overrides', {}):
+    if 'use_sim_time' not in parameter_overrides(node):
         node.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, True)])
 
 
-def steady_timer(node: Node, period_s: float, callback: Callable[[], None]) -> Timer:
-    """A timer on the wall (steady) clock: it runs whether or not /clock is published."""
-    return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+def parameter_overrides(node: Node) -> Mapping[str, Parameter]:
+    """The parameter values given to ``node`` at start-up ({name: Parameter}): the
+    command line's ``-p`` / ``--params-file`` and the constructor's ``parameter_overrides``.
 
-
-class Health:
-    """Publishes the node's counters on /diagnostics at 1 Hz wall time.
-
-    Parameters
-    ----------
-    node : Node
-        The node.
-    name : str
-        The status is named '<name>: health'.
-    values : callable
-        Returns {key: value} of the counters at publication time.
-    level : callable or None
-        Returns (level byte, message) of the status; default OK.
+    rclpy 9.1.2 has no public accessor for them: ``node.handle.get_parameters`` holds the
+    command line's only, and ``declare_parameter`` cannot tell an override equal to the
+    default from none. So this one place reads the attribute rclpy's own ``declare_parameter``
+    reads.
     """
+    return MappingProxyType(getattr(node, '_parameter_overrides', {}))
 
-    def __init__(
-        self,
-        node: Node,
-        name: str,
-        values: Callable[[], Mapping[str, object]],
-        level: Callable[[], tuple[bytes, str]] | None = None,
-        period_s: float = 1.0,
-    ) -> None:
-        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-
-        self._node = node
-        self._name = name
-        self._values = values
-        self._level = level or (lambda: (DiagnosticStatus.OK, 'ok'))
-        self.publisher = node.create_publisher(
-            DiagnosticArray, '/diagnostics', 10,
-            event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
-        self.timer = steady_timer(node, period_s, self.publish)
-
-    def publish(self) -> None:
-        """Publish one DiagnosticArray now."""
-        level, message = self._level()
-        ns = self._node.get_clock().now().nanoseconds
-        self.publisher.publish(
-            diagnostic_array_msg(ns, self._name, self._values(), level, message)
-        )
-
-
-EXECUTOR_VARIABLE = 'PUMA_FORCE_ROS_EXECUTOR'
-EXECUTORS = ('single', 'events')
-
-
-def make_executor(kind: str | None = None, **kwargs: Any) -> Any:
-    """The executor a node process spins: 'single' (rclpy's SingleThreadedExecutor) or
-    'events' (rclpy's experimental, C++ EventsExecutor, several times faster here).
-
-    ``kind`` defaults to the environment variable ``PUMA_FORCE_ROS_EXECUTOR``, else 'single'.
-    """
-    kind = kind or os.environ.get(EXECUTOR_VARIABLE, 'single')
-    if kind == 'events':
-        from rclpy.experimental import EventsExecutor
-
-        return EventsExecutor(**kwargs)
-    if kind != 'single':
-        raise ConfigurationError(
-            f'{EXECUTOR_VARIABLE} must be one of {list(EXECUTORS)}, got {kind!r}.'
-        )
-    return SingleThreadedExecutor(**kwargs)
-
-
-def run_node(
-    node_factory: Callable[[], Node],
-    args: list[str] | None = None,
-    done: Callable[[Any], int | None] | None = None,
-) -> int:
-    """Body of a node's ``main``: init, build, spin, shut down; returns the exit status.
-
-    A configuration error at start-up is logged as one line and gives status 2 (no
-    traceback); Ctrl-C and an external shutdown (SIGTERM) give 0; ``done(node)`` returning
-    a status ends the spin with it (the plant's 'scenario complete' gives 0).
-    """
-    rclpy.init(args=args)
-    node: Node | None = None
-    try:
-        try:
-            node = node_factory()
-        except PumaForceError as exc:
-            rclpy.logging.get_logger('puma_force_ros').error(f'invalid configuration: {exc}')
-            return 2
-        executor = make_executor()
-        executor.add_node(node)
-        # SingleThreadedExecutor: no timeout, since with one it makes a new rcl timer and adds
-        # it to the wait set on every wake-up; ``done`` changes only in callbacks, after which
-        # spin_once returns, and a shutdown wakes the wait. The EventsExecutor needs one: its
-        # spin_once() without a timeout never returns here (rclpy 9.1.2).
-        timeout_s = None if isinstance(executor, SingleThreadedExecutor) else 0.1
-        while rclpy.ok():
-            status = done(node) if done is not None else None
-            if status is not None:
-                return status
-            executor.spin_once(timeout_sec=timeout_s)
-        return 0
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()

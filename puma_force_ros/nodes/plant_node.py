@@ -70,10 +70,10 @@ from puma_force_ros.nodes.conversions import (
     tick_ns,
     wrench_msg,
 )
-from puma_force_ros.nodes.node_parameters import (
+from puma_force_ros.nodes.endpoints import LoopEndpoints
+from puma_force_ros.nodes.node_parameters import NodeParameters
+from puma_force_ros.nodes.runtime import (
     Health,
-    LoopEndpoints,
-    NodeParameters,
     Rejections,
     run_node,
     steady_timer,

@@ -29,40 +29,28 @@ much) and closed properly on shutdown, Ctrl-C and SIGTERM.
 
 Parameters
 ----------
-The recorder's entries of ``puma_force_ros.parameters.SCHEMA`` (``output_path``, ``topics``,
-``compression``, ``flush_period_s``, plus the shared ones, of which it reads
-``scenario_name``) and two node-local ones:
-
-run_metadata_json : str
-    JSON object {node: {parameter: value}} of every node of the run (the launcher fills it);
-    written as the ``parameters`` record. Empty: the record holds the recorder's own
-    parameters only, and the log cannot be turned back into a scenario.
-discovery_period_s : float
-    Wall time between topic discoveries [s].
+The recorder's entries of ``puma_force_ros.parameters.SCHEMA``, declared and guarded by the
+same `NodeParameters` as every node (the shared ones, of which it reads ``scenario_name``;
+``output_path``, ``topics`` (each a valid regular expression), ``compression``,
+``flush_period_s``, ``discovery_period_s`` and ``run_metadata_json``: the JSON object
+{node: {parameter: value}} of every node of the run, filled by the launcher and written as
+the ``parameters`` record; empty, the record holds the recorder's own parameters only and the
+log cannot be turned back into a scenario). ``main`` is `run_node`, as for every node.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from datetime import datetime
 from functools import cache
 import json
 import os
 import re
 import struct
-import sys
 import time
 from typing import Any
 
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    SetParametersResult,
-)
 import rclpy
-from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -76,8 +64,9 @@ from puma_force_ros.io.mcap_log import McapLogWriter
 from puma_force_ros.io.msgdefs import message_definition
 from puma_force_ros.io.offline import PUBLISHER_DEPTH, message_class, run_metadata
 from puma_force_ros.io.qos import qos_yaml
-from puma_force_ros.nodes.node_parameters import take_queued
-from puma_force_ros.parameters import node_specs
+from puma_force_ros.nodes.endpoints import take_queued
+from puma_force_ros.nodes.node_parameters import NodeParameters
+from puma_force_ros.nodes.runtime import run_node, steady_timer
 
 __all__ = ['RecorderNode', 'main', 'stamp_reader']
 
@@ -133,19 +122,16 @@ def stamp_reader(type_name: str) -> Callable[[bytes], int | None] | None:
     return read
 
 
-def _descriptor(spec: Any) -> ParameterDescriptor:
-    descriptor = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
-    if spec.kind == 'float' and (spec.low is not None or spec.high is not None):
-        low = -sys.float_info.max if spec.low is None else float(spec.low)
-        high = sys.float_info.max if spec.high is None or spec.high == float('inf') else float(
-            spec.high)
-        descriptor.floating_point_range = [
-            FloatingPointRange(from_value=low, to_value=high, step=0.0)]
-    elif spec.kind == 'int' and (spec.low is not None or spec.high is not None):
-        low = -(2**63) if spec.low is None else int(spec.low)
-        high = 2**63 - 1 if spec.high is None else int(spec.high)
-        descriptor.integer_range = [IntegerRange(from_value=low, to_value=high, step=0)]
-    return descriptor
+def _check_patterns(values: Mapping[str, Any]) -> None:
+    """Refuse ``topics`` entries that are not regular expressions."""
+    for pattern in values['topics']:
+        try:
+            re.compile(pattern)
+        except re.error as exc:
+            raise ConfigurationError(
+                f'parameter recorder.topics holds an invalid regular expression {pattern!r}: '
+                f'{exc} (patterns {list(values["topics"])}).'
+            ) from exc
 
 
 class _Topic:
@@ -183,55 +169,31 @@ class RecorderNode(Node):
         self._closed = True
         self._topics: dict[str, _Topic] = {}
         super().__init__('recorder', **kwargs)
-        self._declare_parameters()
-        get = self.get_parameter
-        patterns = list(get('topics').value)
-        try:
-            self._patterns = [re.compile(p) for p in patterns]
-        except re.error as exc:
-            raise ConfigurationError(
-                f'parameter recorder.topics holds an invalid regular expression: {exc} '
-                f'(patterns {patterns}).'
-            ) from exc
+        self.params = NodeParameters(self, 'recorder', cross_check=_check_patterns)
+        values = self.params.values
+        patterns = list(values['topics'])
+        self._patterns = [re.compile(p) for p in patterns]
         self._exact = set(patterns)
-        scenario = str(get('scenario_name').value)
-        path = str(get('output_path').value) or self._default_path(scenario)
-        parameters = self._run_parameters(str(get('run_metadata_json').value))
+        scenario = values['scenario_name']
+        path = values['output_path'] or self._default_path(scenario)
+        parameters = self._run_parameters(values['run_metadata_json'])
         directory = os.path.dirname(path)
         if directory and path.endswith('.mcap'):
             os.makedirs(directory, exist_ok=True)
         self._log = McapLogWriter(
             path,
-            compression=str(get('compression').value),
+            compression=values['compression'],
             metadata=run_metadata(scenario, parameters),
         )
         self._skipped: set[str] = set()
         self._closed = False
-        wall = Clock(clock_type=ClockType.STEADY_TIME)
-        self._flush_timer = self.create_timer(
-            float(get('flush_period_s').value), self._flush, clock=wall)
-        self._discovery_timer = self.create_timer(
-            float(get('discovery_period_s').value), self.discover, clock=wall)
+        self._flush_timer = steady_timer(self, values['flush_period_s'], self._flush)
+        self._discovery_timer = steady_timer(self, values['discovery_period_s'], self.discover)
         self._subscribe_contract_topics()
         self.discover()
         self.get_logger().info(f'Recording to {self._log.path}')
 
     # ------------------------------------------------------------------ set-up
-
-    def _declare_parameters(self) -> None:
-        for spec in node_specs('recorder'):
-            self.declare_parameter(spec.name, spec.default, _descriptor(spec))
-        self.add_on_set_parameters_callback(self._check_parameters)
-
-    def _check_parameters(self, parameters: list[Any]) -> SetParametersResult:
-        for parameter in parameters:
-            if parameter.name == 'topics':
-                try:
-                    [re.compile(p) for p in parameter.value]
-                except re.error as exc:
-                    return SetParametersResult(
-                        successful=False, reason=f'invalid regular expression: {exc}')
-        return SetParametersResult(successful=True)
 
     @staticmethod
     def _default_path(scenario: str) -> str:
@@ -240,8 +202,9 @@ class RecorderNode(Node):
 
     def _run_parameters(self, text: str) -> dict[str, dict[str, Any]]:
         if not text:
-            own = {name: value.value for name, value in self._parameters.items()
-                   if name not in ('run_metadata_json',)}
+            names = self.list_parameters([], 0).names
+            own = {p.name: p.value for p in self.get_parameters(names)
+                   if p.name != 'run_metadata_json'}
             return {'recorder': own}
         try:
             parameters = json.loads(text)
@@ -379,23 +342,10 @@ class RecorderNode(Node):
         super().destroy_node()
 
 
-def main(args: list[str] | None = None) -> None:
-    """Console script: record until Ctrl-C or SIGTERM, then close the file."""
-    rclpy.init(args=args)
-    node: RecorderNode | None = None
-    try:
-        node = RecorderNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except PumaForceError as exc:
-        print(f'error: {exc}', file=sys.stderr)
-        sys.exit(2)
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+def main(args: list[str] | None = None) -> int:
+    """Console script ``recorder``: record until Ctrl-C or SIGTERM, then close the file."""
+    return run_node(RecorderNode, args)
 
 
 if __name__ == '__main__':
-    main()
+    raise SystemExit(main())

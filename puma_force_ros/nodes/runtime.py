@@ -1,0 +1,176 @@
+"""What every node process runs on: the executor, ``run_node`` (the body of each console
+script's ``main``), wall-clock (steady) timers that keep running without /clock, the 1 Hz
+/diagnostics publisher (`Health`) and the counter of rejected input messages (`Rejections`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+import os
+from typing import Any
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.timer import Timer
+
+from puma_force_ros.errors import ConfigurationError, PumaForceError
+from puma_force_ros.nodes.conversions import (
+    MessageRejectedError,
+    RejectionCounter,
+    diagnostic_array_msg,
+)
+
+__all__ = [
+    'EXECUTORS',
+    'EXECUTOR_VARIABLE',
+    'Health',
+    'Rejections',
+    'make_executor',
+    'run_node',
+    'steady_timer',
+]
+
+
+class Rejections:
+    """Counts rejected input messages per reason and logs them, throttled.
+
+    Parameters
+    ----------
+    node : Node
+        Whose logger to use.
+    throttle_s : float
+        At most one log line per this many seconds per reason.
+    """
+
+    def __init__(self, node: Node, throttle_s: float = 1.0) -> None:
+        self._node = node
+        self._throttle_s = throttle_s
+        self.counter = RejectionCounter()
+
+    def __call__(self, topic: str, exc: MessageRejectedError) -> None:
+        """Count and log one rejected message of ``topic``."""
+        self.counter.add(exc.reason)
+        self._node.get_logger().warning(
+            f'rejected a message on {topic} ({exc.reason}, {self.counter.counts[exc.reason]} '
+            f'so far): {exc}',
+            throttle_duration_sec=self._throttle_s,
+        )
+
+    def values(self) -> dict[str, int]:
+        """{'rejected_total': n, 'rejected_<reason>': n, ...} for /diagnostics."""
+        out = {'rejected_total': self.counter.total}
+        out.update({f'rejected_{k}': v for k, v in self.counter.counts.items()})
+        return out
+
+
+def steady_timer(node: Node, period_s: float, callback: Callable[[], None]) -> Timer:
+    """A timer on the wall (steady) clock: it runs whether or not /clock is published."""
+    return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
+class Health:
+    """Publishes the node's counters on /diagnostics at 1 Hz wall time.
+
+    Parameters
+    ----------
+    node : Node
+        The node.
+    name : str
+        The status is named '<name>: health'.
+    values : callable
+        Returns {key: value} of the counters at publication time.
+    level : callable or None
+        Returns (level byte, message) of the status; default OK.
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        name: str,
+        values: Callable[[], Mapping[str, object]],
+        level: Callable[[], tuple[bytes, str]] | None = None,
+        period_s: float = 1.0,
+    ) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+        self._node = node
+        self._name = name
+        self._values = values
+        self._level = level or (lambda: (DiagnosticStatus.OK, 'ok'))
+        self.publisher = node.create_publisher(
+            DiagnosticArray, '/diagnostics', 10,
+            event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+        self.timer = steady_timer(node, period_s, self.publish)
+
+    def publish(self) -> None:
+        """Publish one DiagnosticArray now."""
+        level, message = self._level()
+        ns = self._node.get_clock().now().nanoseconds
+        self.publisher.publish(
+            diagnostic_array_msg(ns, self._name, self._values(), level, message)
+        )
+
+
+EXECUTOR_VARIABLE = 'PUMA_FORCE_ROS_EXECUTOR'
+EXECUTORS = ('single', 'events')
+
+
+def make_executor(kind: str | None = None, **kwargs: Any) -> Any:
+    """The executor a node process spins: 'single' (rclpy's SingleThreadedExecutor) or
+    'events' (rclpy's experimental, C++ EventsExecutor, several times faster here).
+
+    ``kind`` defaults to the environment variable ``PUMA_FORCE_ROS_EXECUTOR``, else 'single'.
+    """
+    kind = kind or os.environ.get(EXECUTOR_VARIABLE, 'single')
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor(**kwargs)
+    if kind != 'single':
+        raise ConfigurationError(
+            f'{EXECUTOR_VARIABLE} must be one of {list(EXECUTORS)}, got {kind!r}.'
+        )
+    return SingleThreadedExecutor(**kwargs)
+
+
+def run_node(
+    node_factory: Callable[[], Node],
+    args: list[str] | None = None,
+    done: Callable[[Any], int | None] | None = None,
+) -> int:
+    """Body of a node's ``main``: init, build, spin, shut down; returns the exit status.
+
+    A configuration error at start-up is logged as one line and gives status 2 (no
+    traceback); Ctrl-C and an external shutdown (SIGTERM) give 0; ``done(node)`` returning
+    a status ends the spin with it (the plant's 'scenario complete' gives 0).
+    """
+    rclpy.init(args=args)
+    node: Node | None = None
+    try:
+        try:
+            node = node_factory()
+        except PumaForceError as exc:
+            rclpy.logging.get_logger('puma_force_ros').error(f'invalid configuration: {exc}')
+            return 2
+        executor = make_executor()
+        executor.add_node(node)
+        # SingleThreadedExecutor: no timeout, since with one it makes a new rcl timer and adds
+        # it to the wait set on every wake-up; ``done`` changes only in callbacks, after which
+        # spin_once returns, and a shutdown wakes the wait. The EventsExecutor needs one: its
+        # spin_once() without a timeout never returns here (rclpy 9.1.2).
+        timeout_s = None if isinstance(executor, SingleThreadedExecutor) else 0.1
+        while rclpy.ok():
+            status = done(node) if done is not None else None
+            if status is not None:
+                return status
+            executor.spin_once(timeout_sec=timeout_s)
+        return 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
