@@ -236,10 +236,10 @@ def test_controller_callbacks_never_publish_non_finite(controller_node: Any, dat
         traj, ref_wrench = conv.reference_msgs(ns, sample)
         t = traj.points[0].transforms[0].translation
         t.x, t.y, t.z = x
-        node.on_joint_states(js)
-        node.on_force(wrench)
-        node.on_trajectory(traj)
-        node.on_reference_wrench(ref_wrench)
+        node.on_input('joint_states', js)
+        node.on_input('force', wrench)
+        node.on_input('trajectory', traj)
+        node.on_input('reference_wrench', ref_wrench)
     for msg in captured.messages:
         assert all(math.isfinite(v) for v in _values(msg))
     assert node.steps + node.rejections.counter.total >= 1

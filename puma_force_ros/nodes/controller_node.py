@@ -10,11 +10,13 @@ signals ``/controller/position`` (X), ``position_command`` (X_c), ``force_offset
 ``network_weights`` (norms of W1, W2, biases), each geometry_msgs/Vector3Stamped stamped t_k,
 and ``/diagnostics`` (1 Hz wall).
 
-Inputs are buffered by stamp. When all four inputs of tick k are present the core
-``ForcePositionController.step`` runs once and its command and signals are published;
-ticks older than the last one computed are dropped. Every input is validated (finite, lengths,
-joint names, frame, stamps on the tick grid, not repeated, not older than the last accepted,
-not far ahead); rejections are counted per reason.
+Every input goes through one handler, `ControllerNode.on_input`: it is validated (finite,
+lengths, joint names, frame, stamps on the tick grid, not repeated, not older than the last
+accepted, not far ahead, not of a tick already computed; rejections are counted per reason)
+and handed to the ROS-free `puma_force_ros.core.tick_assembly.TickAssembly`, which buffers
+inputs by tick. When all four inputs of tick k are present the core
+``ForcePositionController.step`` runs once and its command and signals are published; ticks
+older than the last one computed are dropped.
 
 Stale inputs: when the newest joint state is more than ``stale_ticks`` ahead of the last tick
 computed (an input stopped arriving or keeps being rejected) the controller stops publishing
@@ -32,6 +34,8 @@ command topic has a subscriber (the plant), so the plant's graph check covers th
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -44,6 +48,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from puma_force_ros.core.control import ForcePositionController, Gains
 from puma_force_ros.core.scenario import build_controller_config
+from puma_force_ros.core.tick_assembly import StaleTrip, TickAssembly
 from puma_force_ros.nodes.conversions import (
     CONTROLLER_SIGNALS,
     MessageRejectedError,
@@ -73,7 +78,34 @@ __all__ = ['ControllerNode', 'main']
 #: How far ahead of the node's present a stamp may lie [ns].
 FUTURE_HORIZON_NS = 1_000_000_000
 _GAINS = ('gains.md', 'gains.kv', 'gains.kp', 'gains.ki')
-_INPUTS = ('joint_states', 'force', 'trajectory', 'reference_wrench')
+
+
+@dataclass(frozen=True)
+class _Input:
+    """One input of a tick: its topic, message type and decoder (msg -> buffered value)."""
+
+    topic: str
+    msg_type: type
+    decode: Callable[[Any], Any]
+
+
+def _joint_positions_rates(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
+    q, qd, _ = joint_state_arrays(msg)
+    return q, qd
+
+
+def _kept(msg: Any) -> Any:
+    # the trajectory and its wrench are validated together, once the tick is complete
+    return msg
+
+
+#: The inputs of a tick by name; /joint_states paces the run (see the module docstring).
+INPUTS = {
+    'joint_states': _Input('/joint_states', JointState, _joint_positions_rates),
+    'force': _Input('/ft_sensor/wrench', WrenchStamped, wrench_force),
+    'trajectory': _Input('/reference/trajectory', MultiDOFJointTrajectory, _kept),
+    'reference_wrench': _Input('/reference/wrench', WrenchStamped, _kept),
+}
 
 
 class ControllerNode(Node):
@@ -85,24 +117,15 @@ class ControllerNode(Node):
         self.params = NodeParameters(self, 'controller', cross_check=routh_cross_check)
         values = self.params.values
         self._period_s = values['control_period_s']
-        self._stale_ticks = values['stale_ticks']
         self.controller = ForcePositionController(build_controller_config(values))
         self.params.on_change(self._on_parameters_changed)
         self.rejections = Rejections(self)
         self.input_guards = {
-            name: StampGuard(self._period_s, FUTURE_HORIZON_NS, name) for name in _INPUTS
+            name: StampGuard(self._period_s, FUTURE_HORIZON_NS, name) for name in INPUTS
         }
-        # tick -> input of that tick
-        self._joint: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        self._force: dict[int, np.ndarray] = {}
-        self._trajectory: dict[int, MultiDOFJointTrajectory] = {}
-        self._reference_wrench: dict[int, WrenchStamped] = {}
-        self.last_tick: int | None = None
+        self.assembly = TickAssembly(tuple(INPUTS), values['stale_ticks'],
+                                     pacing='joint_states', on_stale=self._log_stale)
         self.steps = 0
-        self.stale = False
-        self.stale_trips = 0
-        self.resumes = 0
-        self.dropped_ticks = 0
         self.gain_updates = 0
         self.resets = 0
         self.endpoints = LoopEndpoints(self)
@@ -124,10 +147,7 @@ class ControllerNode(Node):
         """Start afresh (a new run): forget buffered inputs and stamps, reset the law."""
         for guard in self.input_guards.values():
             guard.reset()
-        for buffer in (self._joint, self._force, self._trajectory, self._reference_wrench):
-            buffer.clear()
-        self.last_tick = None
-        self.stale = False
+        self.assembly.reset()
         self.controller.reset()
         self.resets += 1
 
@@ -137,97 +157,87 @@ class ControllerNode(Node):
         if self.command_publisher.get_subscription_count() < 1:
             return
         self._gate.cancel()
-        inputs = (
-            (JointState, '/joint_states', self.on_joint_states),
-            (WrenchStamped, '/ft_sensor/wrench', self.on_force),
-            (MultiDOFJointTrajectory, '/reference/trajectory', self.on_trajectory),
-            (WrenchStamped, '/reference/wrench', self.on_reference_wrench),
-        )
         # one wake-up handles every input already queued (see LoopEndpoints.inputs)
-        self.input_subscriptions = self.endpoints.inputs(inputs)
+        self.input_subscriptions = self.endpoints.inputs(
+            (spec.msg_type, spec.topic, self._handler(name)) for name, spec in INPUTS.items()
+        )
+
+    # ------------------------------------------------------------------ state
+
+    @property
+    def last_tick(self) -> int | None:
+        """The last tick computed (None: none yet)."""
+        return self.assembly.last_tick
+
+    @property
+    def stale(self) -> bool:
+        """Whether commands are stopped because an input is missing."""
+        return self.assembly.stale
+
+    @property
+    def stale_trips(self) -> int:
+        """How often the inputs turned stale."""
+        return self.assembly.stale_trips
+
+    @property
+    def resumes(self) -> int:
+        """How often commands resumed after a stale spell."""
+        return self.assembly.resumes
+
+    @property
+    def dropped_ticks(self) -> int:
+        """Ticks skipped (never complete) between computed ones."""
+        return self.assembly.dropped_ticks
 
     # ------------------------------------------------------------------ inputs
 
-    def _admit(self, name: str, topic: str, msg: Any) -> int | None:
-        """Stamp check of one input; the tick index, or None when rejected."""
+    def _handler(self, name: str) -> Callable[[Any], None]:
+        def handle(msg: Any) -> None:
+            self.on_input(name, msg)
+        return handle
+
+    def on_input(self, name: str, msg: Any) -> None:
+        """Validate input ``name`` (a key of `INPUTS`) of tick k, buffer it, and step the law
+        when it completes tick k."""
+        spec = INPUTS[name]
+        guard = self.input_guards[name]
         try:
             ns = stamp_ns(msg)
-            k = self.input_guards[name].check(ns, self.get_clock().now().nanoseconds)
+            k = guard.check(ns, self.get_clock().now().nanoseconds)
+            if self.assembly.computed(k):
+                raise MessageRejectedError(
+                    'past_stamp', f'tick {k} was already computed (last tick {self.last_tick}).')
+            value = spec.decode(msg)
         except MessageRejectedError as exc:
-            self.rejections(topic, exc)
-            return None
-        if self.last_tick is not None and k <= self.last_tick:
-            self.rejections(topic, MessageRejectedError(
-                'past_stamp', f'tick {k} was already computed (last tick {self.last_tick}).'))
-            return None
-        return k
+            self.rejections(spec.topic, exc)
+            return
+        guard.accept(ns)
+        inputs = self.assembly.add(name, k, value)
+        if inputs is not None:
+            self._step(k, inputs)
 
-    def on_joint_states(self, msg: JointState) -> None:
-        """Buffer tick k's joint state."""
-        k = self._admit('joint_states', '/joint_states', msg)
-        if k is None:
-            return
-        try:
-            q, qd, _ = joint_state_arrays(msg)
-        except MessageRejectedError as exc:
-            self.rejections('/joint_states', exc)
-            return
-        self.input_guards['joint_states'].accept(stamp_ns(msg))
-        self._joint[k] = (q, qd)
-        self._check_stale(k)
-        self._try_step(k)
-
-    def on_force(self, msg: WrenchStamped) -> None:
-        """Buffer tick k's measured force."""
-        k = self._admit('force', '/ft_sensor/wrench', msg)
-        if k is None:
-            return
-        try:
-            force = wrench_force(msg)
-        except MessageRejectedError as exc:
-            self.rejections('/ft_sensor/wrench', exc)
-            return
-        self.input_guards['force'].accept(stamp_ns(msg))
-        self._force[k] = force
-        self._try_step(k)
-
-    def on_trajectory(self, msg: MultiDOFJointTrajectory) -> None:
-        """Buffer tick k's reference trajectory (validated with its wrench)."""
-        k = self._admit('trajectory', '/reference/trajectory', msg)
-        if k is None:
-            return
-        self.input_guards['trajectory'].accept(stamp_ns(msg))
-        self._trajectory[k] = msg
-        self._try_step(k)
-
-    def on_reference_wrench(self, msg: WrenchStamped) -> None:
-        """Buffer tick k's desired force (validated with its trajectory)."""
-        k = self._admit('reference_wrench', '/reference/wrench', msg)
-        if k is None:
-            return
-        self.input_guards['reference_wrench'].accept(stamp_ns(msg))
-        self._reference_wrench[k] = msg
-        self._try_step(k)
+    def _log_stale(self, trip: StaleTrip) -> None:
+        missing = [INPUTS[name].topic for name in trip.missing]
+        self.get_logger().error(
+            f'inputs stale: joint state of tick {trip.newest} but the last complete tick is '
+            f'{trip.last} (> stale_ticks = {self.assembly.stale_ticks}); missing {missing}. '
+            'Commands stop until all inputs arrive again (the plant holds, then brakes).'
+        )
 
     # ------------------------------------------------------------------ tick
 
-    def _try_step(self, k: int) -> None:
-        if not (k in self._joint and k in self._force and k in self._trajectory
-                and k in self._reference_wrench):
-            return
-        q, qd = self._joint[k]
-        force = self._force[k]
-        trajectory, wrench = self._trajectory[k], self._reference_wrench[k]
-        self._drop_through(k)
+    def _step(self, k: int, inputs: dict[str, Any]) -> None:
+        q, qd = inputs['joint_states']
+        trajectory = inputs['trajectory']
         try:
-            reference = reference_sample(trajectory, wrench, self._period_s)
+            reference = reference_sample(trajectory, inputs['reference_wrench'], self._period_s)
         except MessageRejectedError as exc:
             self.rejections('/reference/trajectory', exc)
             return
         if self.stale:
             # the acceleration estimate would difference across the missing ticks
             self.controller.reset_estimates()
-        output = self.controller.step(q, qd, force, reference)
+        output = self.controller.step(q, qd, inputs['force'], reference)
         if not all(np.isfinite(getattr(output, name)).all()
                    for name in ('tau', *CONTROLLER_SIGNALS.values())):
             # Bounded finite inputs and valid gains should never get here; if they do, the
@@ -241,9 +251,7 @@ class ControllerNode(Node):
             )
             return
         self.steps += 1
-        if self.stale:
-            self.stale = False
-            self.resumes += 1
+        if self.assembly.resume():
             self.get_logger().info(f'all inputs present again at tick {k}; commands resume.')
         ns = stamp_ns(trajectory)
         self._command = command_msg(output.tau, out=self._command)
@@ -251,38 +259,6 @@ class ControllerNode(Node):
         self._signals = controller_signal_msgs(ns, output, out=self._signals)
         for topic, signal in self._signals.items():
             self.signal_publishers[topic].publish(signal)
-
-    def _drop_through(self, k: int) -> None:
-        """Forget every buffered input of ticks <= k (k is computed now)."""
-        if self.last_tick is not None and k > self.last_tick + 1:
-            self.dropped_ticks += k - self.last_tick - 1
-        self.last_tick = k
-        for buffer in (self._joint, self._force, self._trajectory, self._reference_wrench):
-            for old in [t for t in buffer if t <= k]:
-                del buffer[old]
-
-    def _check_stale(self, newest: int) -> None:
-        last = -1 if self.last_tick is None else self.last_tick
-        if newest - last <= self._stale_ticks:
-            return
-        # Buffers must not grow without bound while an input is missing.
-        for buffer in (self._joint, self._force, self._trajectory, self._reference_wrench):
-            for old in [t for t in buffer if t < newest - self._stale_ticks]:
-                del buffer[old]
-        if not self.stale:
-            self.stale = True
-            self.stale_trips += 1
-            missing = [
-                name for name, buffer in zip(
-                    ('/ft_sensor/wrench', '/reference/trajectory', '/reference/wrench'),
-                    (self._force, self._trajectory, self._reference_wrench))
-                if newest not in buffer
-            ]
-            self.get_logger().error(
-                f'inputs stale: joint state of tick {newest} but the last complete tick is '
-                f'{last} (> stale_ticks = {self._stale_ticks}); missing {missing}. '
-                'Commands stop until all inputs arrive again (the plant holds, then brakes).'
-            )
 
     # ------------------------------------------------------------------ parameters
 
@@ -297,7 +273,7 @@ class ControllerNode(Node):
         ):
             network.set_rates(values['network.learning_rate'], values['network.momentum'])
         if 'stale_ticks' in changed:
-            self._stale_ticks = values['stale_ticks']
+            self.assembly.stale_ticks = values['stale_ticks']
         self.get_logger().info(f'parameters changed live: {changed}')
 
     # ------------------------------------------------------------------ health
