@@ -1,16 +1,18 @@
-# Every parameter of every node with its default value (units in the comments).
-# Generated from puma_force_ros/parameters.py; test/test_parameters.py keeps the two equal.
-# Scenario files in scenarios/ overlay these.
+# GENERATED from the schema in puma_force_ros/schema.py: do not edit by hand.
+# Rewrite with `python -m puma_force_ros.parameters --write-defaults`;
+# test/test_parameters.py fails when this file is out of date.
+# Every parameter of every node with its default value (units in the comments);
+# scenario files in scenarios/ overlay these.
 
 '/**':
   ros__parameters:
     # Name of the scenario this run executes.
     scenario_name: 'custom'
-    # Control period T_e [s].
+    # Control period T_e [s]. Range [0.0001, 0.1].
     control_period_s: 0.005
-    # Length of the run in simulated time [s].
+    # Length of the run in simulated time [s]. Range [0, 1000000].
     duration_s: 8.0
-    # Surface geometry.
+    # Surface geometry. One of ['plane', 'sine'].
     environment.surface: 'plane'
     # A point X_e of the plane [m].
     environment.plane.point_m: [0.45, 0.04, 0.45]
@@ -20,68 +22,68 @@
     environment.sine.x_es_m: 0.2
     # Amplitude dz of the sine surface [m].
     environment.sine.amplitude_m: 0.03
-    # Period l of the sine surface along z [m].
+    # Period l of the sine surface along z [m]. Range (0, inf).
     environment.sine.period_m: 0.3
     # Shift z_es of the sine surface along z [m].
     environment.sine.z_es_m: 0.0
-    # Stiffness k_e of each interval [N/m] (the true environment; the controller uses the largest for its stability check).
+    # Stiffness k_e of each interval [N/m] (the true environment; the controller uses the largest for its stability check). Range (0, inf) (each number).
     environment.stiffness_n_per_m: [10000.0]
-    # Start time of each stiffness interval [s].
+    # Start time of each stiffness interval [s]. Range [0, inf) (each number).
     environment.switch_times_s: [0.0]
-    # Half-width of the settling band on the force [N].
+    # Half-width of the settling band on the force [N]. Range [0, inf).
     metrics.force_band_n: 0.5
-    # Window after each event excluded from the steady-state force RMS [s].
+    # Window after each event excluded from the steady-state force RMS [s]. Range [0, inf).
     metrics.settle_window_s: 0.5
     # Direction of free motion for the position-error metrics [1].
     metrics.free_axis: [0.0, 1.0, 0.0]
 
 plant:
   ros__parameters:
-    # Clock mode.
+    # Clock mode. One of ['lockstep', 'realtime'].
     mode: 'lockstep'
-    # Integration step h of the plant [s].
+    # Integration step h of the plant [s]. Range [1e-06, 0.1].
     plant_step_s: 0.001
-    # Fixed-step integrator.
+    # Fixed-step integrator. One of ['rk4', 'semi_implicit_euler'].
     integrator: 'rk4'
-    # True tool point mass at the wrist centre [kg].
+    # True tool point mass at the wrist centre [kg]. Range [0, 100].
     tool_mass_kg: 2.0
     # Add the reflected rotor inertias G^2 J_m.
     include_rotor_inertia: true
-    # Viscous friction per joint [N m s/rad].
+    # Viscous friction per joint [N m s/rad]. Range [0, inf) (each number).
     viscous_friction_n_m_s: [0.0, 0.0, 0.0]
-    # Coulomb friction per joint [N m].
+    # Coulomb friction per joint [N m]. Range [0, inf) (each number).
     coulomb_friction_n_m: [0.0, 0.0, 0.0]
-    # Gravity along -z of the base [m/s^2].
+    # Gravity along -z of the base [m/s^2]. Range [0, 100].
     gravity_m_per_s2: 9.81
-    # Saturation of each joint torque [N m].
+    # Saturation of each joint torque [N m]. Range (0, inf) (each number).
     torque_limit_n_m: [1000.0, 1000.0, 1000.0]
     # Initial wrist-centre position [m] (the arm starts at rest there).
     initial_position_m: [0.45, 0.04, 0.45]
-    # Realtime: ticks without a command before the watchdog brakes; lockstep: none.
+    # Realtime: ticks without a command before the watchdog brakes; lockstep: none. Range [1, 100000].
     command_timeout_ticks: 20
-    # Start: subscribers each of /clock, /joint_states and /contact/wrench must have beyond the graph's own (e.g. 1 for a recorder).
+    # Start: subscribers each of /clock, /joint_states and /contact/wrench must have beyond the graph's own (e.g. 1 for a recorder). Range [0, 1000].
     wait_for_subscribers: 0
-    # Joint damping of the safe holding torque g(q) - d qd used when commands stop [N m s/rad].
+    # Joint damping of the safe holding torque g(q) - d qd used when commands stop [N m s/rad]. Range [0, 10000].
     brake_damping_n_m_s: 20.0
-    # Lockstep: wall time to wait for a command before reporting the controller stalled [s].
+    # Lockstep: wall time to wait for a command before reporting the controller stalled [s]. Range [0.01, 3600].
     lockstep_timeout_s: 10.0
 
 ft_sensor:
   ros__parameters:
     # Constant force bias [N].
     bias_n: [0.0, 0.0, 0.0]
-    # White noise standard deviation per axis [N].
+    # White noise standard deviation per axis [N]. Range [0, 1000].
     noise_std_n: 0.0
-    # First-order low-pass cut-off [Hz]; 0 = off.
+    # First-order low-pass cut-off [Hz]; 0 = off. Range [0, 10000].
     lowpass_hz: 0.0
-    # Delay in control periods; 0 = none.
+    # Delay in control periods; 0 = none. Range [0, 1000].
     delay_samples: 0
-    # Seed of the noise generator.
+    # Seed of the noise generator. Range [0, 2147483647].
     seed: 0
 
 trajectory:
   ros__parameters:
-    # Kind of path.
+    # Kind of path. One of ['hold', 'ellipse', 'surface_sweep'].
     path.type: 'hold'
     # hold: the held point [m].
     path.point_m: [0.45, 0.04, 0.45]
@@ -95,62 +97,62 @@ trajectory:
     path.cos_amplitude_m: [0.106, 0.0, 0.1]
     # ellipse: sine amplitude b [m].
     path.sin_amplitude_m: [0.0, 0.15, 0.0]
-    # ellipse: period T [s].
+    # ellipse: period T [s]. Range (0, inf).
     path.period_s: 8.0
     # surface_sweep: start point A (y, z used) [m].
     path.start_m: [0.175, 0.3, 0.2]
     # surface_sweep: z of the end point B [m].
     path.end_z_m: 0.5
-    # surface_sweep: rate of z [m/s].
+    # surface_sweep: rate of z [m/s]. Range (0, inf).
     path.speed_m_per_s: 0.05
     # surface_sweep: planned depth into the surface along x [m].
     path.offset_m: 0.0
-    # Magnitude of F_d [N].
+    # Magnitude of F_d [N]. Range [0, 10000].
     force.magnitude_n: 0.0
-    # Direction of F_d.
+    # Direction of F_d. One of ['surface_normal', 'fixed'].
     force.direction: 'surface_normal'
     # Direction of F_d when fixed [1].
     force.fixed_direction: [1.0, 0.0, 0.0]
 
 controller:
   ros__parameters:
-    # Control law: classical (eq. 9) or neural (eq. 31).
+    # Control law: classical (eq. 9) or neural (eq. 31). One of ['classical', 'neural'].
     kind: 'neural'
-    # Desired inertia m_d [kg].
+    # Desired inertia m_d [kg]. Range (0, 1000000].
     gains.md: 1.0
-    # Velocity gain k_v [N s/m].
+    # Velocity gain k_v [N s/m]. Range (0, 10000000].
     gains.kv: 60.0
-    # Position gain k_p [N/m].
+    # Position gain k_p [N/m]. Range (0, 1000000000].
     gains.kp: 1200.0
-    # Force integral gain k_i [m/(N s)].
+    # Force integral gain k_i [m/(N s)]. Range (0, 1].
     gains.ki: 0.0006666666666666666
-    # Feed the measured force forward: auto = on for classical, off for neural.
+    # Feed the measured force forward: auto = on for classical, off for neural. One of ['auto', 'on', 'off'].
     force_feedforward: 'auto'
-    # Form of v: K_p (X_c - X) or the printed K_p E_p.
+    # Form of v: K_p (X_c - X) or the printed K_p E_p. One of ['consistent', 'printed'].
     training_signal: 'consistent'
-    # Low-pass on the acceleration estimate [Hz]; 0 = off.
+    # Low-pass on the acceleration estimate [Hz]; 0 = off. Range [0, 10000].
     accel_filter_hz: 0.0
-    # Tool mass the controller believes in [kg].
+    # Tool mass the controller believes in [kg]. Range [0, 100].
     model.tool_mass_kg: 2.0
     # Nominal model includes rotor inertia.
     model.include_rotor_inertia: true
-    # Hidden units n_H.
+    # Hidden units n_H. Range [1, 1000].
     network.hidden_units: 6
-    # Learning rate eta.
+    # Learning rate eta. Range [0, 10].
     network.learning_rate: 0.0008
-    # Momentum mu.
+    # Momentum mu. Range [0, 1).
     network.momentum: 0.9
-    # Initial weights.
+    # Initial weights. One of ['zero', 'random'].
     network.init: 'zero'
-    # Standard deviation of random initial weights.
+    # Standard deviation of random initial weights. Range [0, 10].
     network.init_scale: 0.1
-    # Seed of the random initial weights.
+    # Seed of the random initial weights. Range [0, 2147483647].
     network.seed: 0
     # Multipliers of the inputs X_c [1/m], Xdot_d [s/m], Xddot_d [s^2/m], F_e [1/N].
     network.input_scale: [1.0, 1.0, 1.0, 0.1]
-    # Bound on each component of phi [N].
+    # Bound on each component of phi [N]. Range (0, 1000000].
     network.output_limit: 200.0
-    # Ticks an input may be missing before the controller stops commanding (the plant then holds its last torque, then brakes).
+    # Ticks an input may be missing before the controller stops commanding (the plant then holds its last torque, then brakes). Range [1, 100000].
     stale_ticks: 20
 
 recorder:
@@ -159,11 +161,11 @@ recorder:
     output_path: ''
     # Regular expressions of the topics to record.
     topics: ['.*']
-    # Chunk compression.
+    # Chunk compression. One of ['zstd', 'lz4', 'none'].
     compression: 'zstd'
-    # Wall time between flushes [s].
+    # Wall time between flushes [s]. Range [0.01, 3600].
     flush_period_s: 1.0
-    # Wall time between topic discoveries [s].
+    # Wall time between topic discoveries [s]. Range [0.01, 3600].
     discovery_period_s: 0.5
     # JSON object {node: {parameter: value}} of every node of the run, stored in the log (the launcher fills it; without it a log cannot be turned back into a scenario).
     run_metadata_json: ''

@@ -33,6 +33,7 @@ from puma_force_ros.core.model import ArmParameters, Puma3Arm
 from puma_force_ros.core.network import NetworkConfig, NeuralCompensator
 from puma_force_ros.core.reference import ReferenceSample
 from puma_force_ros.errors import ConfigurationError, UnstableGainsError
+from puma_force_ros.schema import SHARED, choices, default
 
 __all__ = [
     'CONTROLLER_KINDS',
@@ -43,9 +44,10 @@ __all__ = [
     'check_routh',
 ]
 
-CONTROLLER_KINDS = ('classical', 'neural')
-FEEDFORWARD_MODES = ('auto', 'on', 'off')
-TRAINING_SIGNALS = ('consistent', 'printed')
+_C = 'controller'
+CONTROLLER_KINDS = choices(_C, 'kind')
+FEEDFORWARD_MODES = choices(_C, 'force_feedforward')
+TRAINING_SIGNALS = choices(_C, 'training_signal')
 
 
 @dataclass(frozen=True)
@@ -64,10 +66,10 @@ class Gains:
         Force integral gain k_i [m/(N s)].
     """
 
-    md: float = 1.0
-    kv: float = 60.0
-    kp: float = 1200.0
-    ki: float = 8000.0 / (1200.0 * 1.0e4)
+    md: float = default(_C, 'gains.md')
+    kv: float = default(_C, 'gains.kv')
+    kp: float = default(_C, 'gains.kp')
+    ki: float = default(_C, 'gains.ki')
 
     def __post_init__(self) -> None:
         for name in ('md', 'kv', 'kp', 'ki'):
@@ -151,12 +153,12 @@ class ControllerConfig:
         The controller's nominal robot model (tool mass it believes in, no friction).
     """
 
-    kind: str = 'neural'
+    kind: str = default(_C, 'kind')
     gains: Gains = field(default_factory=Gains)
-    control_period_s: float = 0.005
-    force_feedforward: str = 'auto'
-    training_signal: str = 'consistent'
-    accel_filter_hz: float = 0.0
+    control_period_s: float = default(SHARED, 'control_period_s')
+    force_feedforward: str = default(_C, 'force_feedforward')
+    training_signal: str = default(_C, 'training_signal')
+    accel_filter_hz: float = default(_C, 'accel_filter_hz')
     network: NetworkConfig = field(default_factory=NetworkConfig)
     model: ArmParameters = field(default_factory=ArmParameters)
 

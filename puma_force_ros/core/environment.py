@@ -25,6 +25,7 @@ import math
 import numpy as np
 
 from puma_force_ros.errors import ConfigurationError
+from puma_force_ros.schema import SHARED, default
 
 __all__ = [
     'Contact',
@@ -152,10 +153,10 @@ class SineSurface(Surface):
         z_es, shift of the sine along z [m].
     """
 
-    x_es_m: float = 0.2
-    amplitude_m: float = 0.03
-    period_m: float = 0.3
-    z_es_m: float = 0.0
+    x_es_m: float = default(SHARED, 'environment.sine.x_es_m')
+    amplitude_m: float = default(SHARED, 'environment.sine.amplitude_m')
+    period_m: float = default(SHARED, 'environment.sine.period_m')
+    z_es_m: float = default(SHARED, 'environment.sine.z_es_m')
 
     def __post_init__(self) -> None:
         for name in ('x_es_m', 'amplitude_m', 'period_m', 'z_es_m'):
@@ -277,7 +278,9 @@ class ContactEnvironment:
 
     surface: Surface
     stiffness: StiffnessProfile = field(
-        default_factory=lambda: StiffnessProfile((1.0e4,), (0.0,))
+        default_factory=lambda: StiffnessProfile(
+            default(SHARED, 'environment.stiffness_n_per_m'),
+            default(SHARED, 'environment.switch_times_s'))
     )
     unilateral: bool = True
 

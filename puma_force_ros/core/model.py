@@ -82,6 +82,7 @@ import numpy as np
 
 from puma_force_ros.core import puma560
 from puma_force_ros.core.puma560 import A_M, D_M, REFLECTED_ROTOR_INERTIA_KG_M2
+from puma_force_ros.schema import default
 
 __all__ = ['SINGULARITY_TOLERANCE', 'ArmParameters', 'Puma3Arm']
 
@@ -146,11 +147,12 @@ class ArmParameters:
         If a value is not finite, is negative, or a tuple does not have 3 entries.
     """
 
-    tool_mass_kg: float = 2.0
-    include_rotor_inertia: bool = True
-    viscous_friction_n_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    coulomb_friction_n_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    gravity_m_per_s2: float = 9.81
+    tool_mass_kg: float = default('plant', 'tool_mass_kg')
+    include_rotor_inertia: bool = default('plant', 'include_rotor_inertia')
+    viscous_friction_n_m_s: tuple[float, float, float] = default(
+        'plant', 'viscous_friction_n_m_s')
+    coulomb_friction_n_m: tuple[float, float, float] = default('plant', 'coulomb_friction_n_m')
+    gravity_m_per_s2: float = default('plant', 'gravity_m_per_s2')
 
     def __post_init__(self) -> None:
         for name in ('tool_mass_kg', 'gravity_m_per_s2'):

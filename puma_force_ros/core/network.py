@@ -24,12 +24,14 @@ import math
 import numpy as np
 
 from puma_force_ros.errors import ConfigurationError
+from puma_force_ros.schema import choices, default
 
 __all__ = ['NetworkConfig', 'NeuralCompensator']
 
 N_INPUTS = 12
 N_OUTPUTS = 3
-INIT_MODES = ('zero', 'random')
+INIT_MODES = choices('controller', 'network.init')
+_C = 'controller'
 
 
 @dataclass(frozen=True)
@@ -57,14 +59,14 @@ class NetworkConfig:
         Bound on each component of phi [N]; the compensator can never command more.
     """
 
-    hidden_units: int = 6
-    learning_rate: float = 8.0e-4
-    momentum: float = 0.9
-    init: str = 'zero'
-    init_scale: float = 0.1
-    seed: int = 0
-    input_scale: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 0.1)
-    output_limit: float = 200.0
+    hidden_units: int = default(_C, 'network.hidden_units')
+    learning_rate: float = default(_C, 'network.learning_rate')
+    momentum: float = default(_C, 'network.momentum')
+    init: str = default(_C, 'network.init')
+    init_scale: float = default(_C, 'network.init_scale')
+    seed: int = default(_C, 'network.seed')
+    input_scale: tuple[float, float, float, float] = default(_C, 'network.input_scale')
+    output_limit: float = default(_C, 'network.output_limit')
 
     def __post_init__(self) -> None:
         if int(self.hidden_units) < 1:

@@ -18,10 +18,11 @@ import numpy as np
 from puma_force_ros.core.environment import Contact, ContactEnvironment
 from puma_force_ros.core.model import ArmParameters, Puma3Arm
 from puma_force_ros.errors import ConfigurationError, PlantDivergedError
+from puma_force_ros.schema import choices, default
 
 __all__ = ['INTEGRATORS', 'Plant', 'PlantConfig']
 
-INTEGRATORS = ('rk4', 'semi_implicit_euler')
+INTEGRATORS = choices('plant', 'integrator')
 
 
 @dataclass(frozen=True)
@@ -41,9 +42,9 @@ class PlantConfig:
     """
 
     arm: ArmParameters = ArmParameters()
-    step_s: float = 0.001
-    integrator: str = 'rk4'
-    torque_limit_n_m: tuple[float, float, float] = (1000.0, 1000.0, 1000.0)
+    step_s: float = default('plant', 'plant_step_s')
+    integrator: str = default('plant', 'integrator')
+    torque_limit_n_m: tuple[float, float, float] = default('plant', 'torque_limit_n_m')
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.step_s) and self.step_s > 0.0):

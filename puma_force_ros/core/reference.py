@@ -18,6 +18,7 @@ import numpy as np
 
 from puma_force_ros.core.environment import SineSurface, Surface
 from puma_force_ros.errors import ConfigurationError
+from puma_force_ros.schema import default
 
 __all__ = [
     'EllipsePath',
@@ -167,7 +168,7 @@ class SurfaceSweepPath(Path):
     start_m: np.ndarray
     end_z_m: float
     speed_m_per_s: float
-    offset_m: float = 0.0
+    offset_m: float = default('trajectory', 'path.offset_m')
 
     def __post_init__(self) -> None:
         if not self.speed_m_per_s > 0.0:

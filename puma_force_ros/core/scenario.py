@@ -35,6 +35,7 @@ from puma_force_ros.core.reference import (
 )
 from puma_force_ros.core.sensor import FtSensorConfig
 from puma_force_ros.errors import ConfigurationError
+from puma_force_ros.schema import SHARED, default
 
 __all__ = [
     'MetricsConfig',
@@ -66,9 +67,10 @@ class MetricsConfig:
         Unit direction of free motion.
     """
 
-    force_band_n: float = 0.5
-    settle_window_s: float = 0.5
-    free_axis: np.ndarray = field(default_factory=lambda: np.array([0.0, 1.0, 0.0]))
+    force_band_n: float = default(SHARED, 'metrics.force_band_n')
+    settle_window_s: float = default(SHARED, 'metrics.settle_window_s')
+    free_axis: np.ndarray = field(
+        default_factory=lambda: np.array(default(SHARED, 'metrics.free_axis')))
 
 
 @dataclass(frozen=True)

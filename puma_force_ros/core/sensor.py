@@ -14,6 +14,7 @@ import math
 import numpy as np
 
 from puma_force_ros.errors import ConfigurationError
+from puma_force_ros.schema import SHARED, default
 
 __all__ = ['FtSensorConfig', 'FtSensorModel']
 
@@ -38,12 +39,12 @@ class FtSensorConfig:
         Period at which ``measure`` is called [s] (the control period).
     """
 
-    bias_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    noise_std_n: float = 0.0
-    lowpass_hz: float = 0.0
-    delay_samples: int = 0
-    seed: int = 0
-    sample_period_s: float = 0.005
+    bias_n: tuple[float, float, float] = default('ft_sensor', 'bias_n')
+    noise_std_n: float = default('ft_sensor', 'noise_std_n')
+    lowpass_hz: float = default('ft_sensor', 'lowpass_hz')
+    delay_samples: int = default('ft_sensor', 'delay_samples')
+    seed: int = default('ft_sensor', 'seed')
+    sample_period_s: float = default(SHARED, 'control_period_s')
 
     def __post_init__(self) -> None:
         bias = tuple(float(b) for b in self.bias_n)
