@@ -22,18 +22,17 @@
   <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
-  <!-- mcap and mcap-ros2-support have no rosdep keys: they are installed with pip
-       (install_requires in setup.py). -->
+  <!-- mcap has no rosdep key: it is installed with pip (install_requires in setup.py). -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-pytest-timeout</test_depend>
   <test_depend>python3-hypothesis</test_depend>
-  <!-- rosbags and pymcap-cli (independent MCAP readers used by the tests) come from pip:
-       the 'test' extra of setup.py. -->
+  <test_depend>python3-scipy</test_depend>
+  <!-- mcap-ros2-support, rosbags and pymcap-cli (independent MCAP readers used by the tests)
+       come from pip: the 'test' extra of setup.py. -->
 
   <export>
     <build_type>ament_python</build_type>

@@ -28,18 +28,22 @@ setup(
         *_config_data_files(),
     ],
     python_requires='>=3.10',
+    # What the package imports at run time (test/test_packaging.py checks both directions).
     install_requires=[
-        'setuptools',
         'numpy',
-        'scipy',
         'pyyaml',
         'mcap',
-        'mcap-ros2-support',
         'tqdm',
         'matplotlib',
     ],
     extras_require={
-        'test': ['pytest', 'pytest-timeout', 'hypothesis', 'rosbags', 'pymcap-cli', 'ruff'],
+        # scipy, mcap-ros2-support and rosbags are imported by the tests only (an independent
+        # integrator and independent MCAP readers); rosbags also lets replay read rosbag2
+        # directories of other storage than MCAP.
+        'test': ['pytest', 'pytest-timeout', 'hypothesis', 'scipy', 'mcap-ros2-support',
+                 'rosbags', 'pymcap-cli', 'ruff'],
+        # Optional: coloured node prefixes in the launcher's output (plain text without it).
+        'colour': ['rich'],
         # On a full ROS 2 install these come from the distribution; from PyPI they are the
         # Kilted wheels.
         'ros': [
