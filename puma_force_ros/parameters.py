@@ -47,6 +47,7 @@ __all__ = [
     'validate_node_parameters',
 ]
 
+
 def config_dir() -> Path:
     """The folder holding defaults.yaml and scenarios/.
 

@@ -33,6 +33,7 @@ __all__ = [
 
 SHARED = '/**'
 
+
 @dataclass(frozen=True)
 class ParameterSpec:
     """One declared parameter.

@@ -48,6 +48,7 @@ LOOP_QOS = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 
+
 class LoopEndpoints:
     """Creates a node's publishers and subscriptions with as few QoS event handlers as
     possible: every handler is one more entity the executor's wait set is rebuilt with on each

@@ -81,6 +81,7 @@ from puma_force_ros.nodes.runtime import (
 
 __all__ = ['PlantNode', 'main']
 
+
 def _check_periods(values: Any) -> None:
     check_period_ratio(values['control_period_s'], values['plant_step_s'])
 
