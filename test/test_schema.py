@@ -178,22 +178,17 @@ def _core_accepts(build: Callable[[Any], Any], value: Any) -> bool:
 
 @pytest.mark.parametrize(('node', 'name', 'build'), CORE_OF,
                          ids=[f'{n}.{p}' for n, p, _ in CORE_OF])
-def test_the_core_accepts_every_value_the_schema_accepts(
+def test_schema_and_core_state_the_same_range(
     node: str, name: str, build: Callable[[Any], Any]
 ) -> None:
     entry = spec(node, name)
     assert entry.low is not None or entry.high is not None, 'nothing to compare'
+    # every value the schema accepts (its bounds, just inside them, the default), the core
+    # accepts too
     for value in _probes(entry):
         if _schema_accepts(entry, value):
             assert _core_accepts(build, value), f'{node}.{name} = {value!r}'
-
-
-@pytest.mark.parametrize(('node', 'name', 'build'), CORE_OF,
-                         ids=[f'{n}.{p}' for n, p, _ in CORE_OF])
-def test_a_strict_bound_of_the_schema_is_the_cores_bound(
-    node: str, name: str, build: Callable[[Any], Any]
-) -> None:
-    entry = spec(node, name)
+    # a strict bound of the schema is the core's bound: both refuse it
     for bound, strict in ((entry.low, entry.low_open), (entry.high, entry.high_open)):
         if strict:
             assert not _schema_accepts(entry, bound)

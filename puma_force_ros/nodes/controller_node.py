@@ -99,6 +99,11 @@ def _kept(msg: Any) -> Any:
     return msg
 
 
+def _from_assembly(name: str, doc: str) -> property:
+    """A read-only attribute of the node that is the tick assembly's ``name``."""
+    return property(lambda node: getattr(node.assembly, name), doc=doc)
+
+
 #: The inputs of a tick by name; /joint_states paces the run (see the module docstring).
 INPUTS = {
     'joint_states': _Input('/joint_states', JointState, _joint_positions_rates),
@@ -164,30 +169,11 @@ class ControllerNode(Node):
 
     # ------------------------------------------------------------------ state
 
-    @property
-    def last_tick(self) -> int | None:
-        """The last tick computed (None: none yet)."""
-        return self.assembly.last_tick
-
-    @property
-    def stale(self) -> bool:
-        """Whether commands are stopped because an input is missing."""
-        return self.assembly.stale
-
-    @property
-    def stale_trips(self) -> int:
-        """How often the inputs turned stale."""
-        return self.assembly.stale_trips
-
-    @property
-    def resumes(self) -> int:
-        """How often commands resumed after a stale spell."""
-        return self.assembly.resumes
-
-    @property
-    def dropped_ticks(self) -> int:
-        """Ticks skipped (never complete) between computed ones."""
-        return self.assembly.dropped_ticks
+    last_tick = _from_assembly('last_tick', 'The last tick computed (None: none yet).')
+    stale = _from_assembly('stale', 'Whether commands are stopped because an input is missing.')
+    stale_trips = _from_assembly('stale_trips', 'How often the inputs turned stale.')
+    resumes = _from_assembly('resumes', 'How often commands resumed after a stale spell.')
+    dropped_ticks = _from_assembly('dropped_ticks', 'Ticks skipped between computed ones.')
 
     # ------------------------------------------------------------------ inputs
 
