@@ -268,6 +268,17 @@ def test_controller_gains_change_live_with_routh_check(ros_context: Any, executo
     assert not read_only.successful and 'kind' in read_only.reason
     assert node.gain_updates == 1
 
+    # strict bounds of the schema hold live although rclpy's ranges are inclusive
+    for name, value, accepted in (('network.momentum', 1.0, '[0, 1)'),
+                                  ('gains.md', 0.0, '(0, 1000000]')):
+        refused = node.set_parameters([Parameter(name, value=value)])[0]
+        assert not refused.successful and name in refused.reason, refused.reason
+        assert accepted in refused.reason, refused.reason
+        assert node.get_parameter(name).value == values[name]
+    described = node.describe_parameters(['network.momentum'])[0]
+    assert described.additional_constraints == 'in [0, 1)'
+    assert node.controller.network.config.momentum == values['network.momentum']
+
 
 def test_controller_stale_inputs_stop_then_resume(ros_context: Any, executor: Any) -> None:
     from puma_force_ros.core.scenario import build_scenario

@@ -81,10 +81,18 @@ def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
         low = -(2**63) if spec.low is None else int(spec.low)
         high = 2**63 - 1 if spec.high is None else int(spec.high)
         d.integer_range = [IntegerRange(from_value=low, to_value=high, step=1)]
+    # what the ranges above cannot say: choices, lengths, strict bounds, bounds of elements
+    constraints = []
     if spec.choices is not None:
-        d.additional_constraints = f'one of {list(spec.choices)}'
-    elif spec.length is not None:
-        d.additional_constraints = f'exactly {spec.length} numbers'
+        constraints.append(f'one of {list(spec.choices)}')
+    if spec.length is not None:
+        constraints.append(f'exactly {spec.length} numbers')
+    if spec.low is not None or spec.high is not None:
+        if kind == 'float_array':
+            constraints.append(f'each in {spec.range_text}')
+        elif spec.low_open or spec.high_open:
+            constraints.append(f'in {spec.range_text}')
+    d.additional_constraints = ', '.join(constraints)
     return d
 
 
