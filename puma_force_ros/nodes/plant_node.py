@@ -70,16 +70,17 @@ from puma_force_ros.nodes.conversions import (
     tick_ns,
     wrench_msg,
 )
-from puma_force_ros.nodes.node_parameters import (
+from puma_force_ros.nodes.endpoints import LoopEndpoints
+from puma_force_ros.nodes.node_parameters import NodeParameters
+from puma_force_ros.nodes.runtime import (
     Health,
-    LoopEndpoints,
-    NodeParameters,
     Rejections,
     run_node,
     steady_timer,
 )
 
 __all__ = ['PlantNode', 'main']
+
 
 def _check_periods(values: Any) -> None:
     check_period_ratio(values['control_period_s'], values['plant_step_s'])
