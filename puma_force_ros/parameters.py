@@ -22,6 +22,7 @@ from typing import Any
 
 import yaml
 
+from puma_force_ros import graph
 from puma_force_ros.errors import ConfigurationError, ScenarioNotFoundError
 
 __all__ = [
@@ -39,7 +40,7 @@ __all__ = [
 ]
 
 SHARED = '/**'
-NODE_NAMES = ('plant', 'ft_sensor', 'trajectory', 'controller', 'recorder')
+NODE_NAMES: tuple[str, ...] = graph.node_names()
 
 
 @dataclass(frozen=True)

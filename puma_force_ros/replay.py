@@ -58,7 +58,8 @@ import yaml
 
 from puma_force_ros.errors import PumaForceError
 from puma_force_ros.io.mcap_log import McapLogReader, RawMessage
-from puma_force_ros.io.offline import PUBLISHER_DEPTH, message_class
+from puma_force_ros.io.offline import PUBLISHER_DEPTH
+from puma_force_ros.messages.common import message_class
 
 __all__ = ['Player', 'main']
 
@@ -203,7 +204,7 @@ class Player:
         return self._reader.messages(sorted(self.publishers), start_ns=self._start_ns)
 
     def _publish_clock(self, log_ns: int) -> None:
-        from puma_force_ros.nodes.conversions import clock_msg
+        from puma_force_ros.messages.encode import clock_msg
 
         assert self._clock_pub is not None
         self._clock_pub.publish(clock_msg(max(0, log_ns)))

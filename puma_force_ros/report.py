@@ -19,29 +19,24 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
-import json
 import os
 from pathlib import Path
 import sys
 from typing import Any
 import warnings
 
+from puma_force_ros import graph
 from puma_force_ros.core.metrics import compute_metrics
 from puma_force_ros.core.simulator import SimulationResult
 from puma_force_ros.errors import LogFileError, PumaForceError
-from puma_force_ros.simulate import format_metrics_table, json_safe
+from puma_force_ros.simulate import format_metrics_table
+from puma_force_ros.strict_json import dumps
 
 __all__ = ['load_run', 'main', 'report_metrics']
 
-#: Signals `compute_metrics` needs, and the topics they come from.
-_NEEDED = {
-    'f_e': '/contact/wrench',
-    'f_d': '/reference/wrench',
-    'x_d': '/reference/trajectory',
-    'x': '/controller/position',
-    'v': '/controller/disturbance',
-    'normal': '/joint_states',
-}
+#: Signals `compute_metrics` needs, and the topics they come from (carried or derived).
+_NEEDED = {name: graph.carrier(name).ros_name
+           for name in ('f_e', 'f_d', 'x_d', 'x', 'v', 'normal')}
 
 
 def load_run(path: str | os.PathLike[str]) -> tuple[SimulationResult, list[str]]:
@@ -121,7 +116,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'error: {exc}', file=sys.stderr)
         return 2
     if args.json:
-        print(json.dumps(json_safe(metrics if args.compare else metrics[0]), indent=2))
+        print(dumps(metrics if args.compare else metrics[0], indent=2))
     else:
 
         print(format_metrics_table(metrics))

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
-import json
 import math
 from pathlib import Path
 import sys
@@ -22,6 +21,7 @@ from puma_force_ros.core.scenario import Scenario, build_scenario
 from puma_force_ros.core.simulator import SimulationResult, simulate
 from puma_force_ros.errors import PumaForceError
 from puma_force_ros.parameters import list_scenarios, scenario_parameters
+from puma_force_ros.strict_json import dumps, json_safe
 
 __all__ = ['format_metrics_table', 'json_safe', 'main', 'run']
 
@@ -45,17 +45,6 @@ def _cell(value: Any, fmt: str) -> str:
     if fmt == 'mm':
         return f'{1000.0 * value:.3f}'
     return fmt.format(value)
-
-
-def json_safe(value: Any) -> Any:
-    """``value`` with every non-finite float replaced by None, so the JSON is standard."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: json_safe(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [json_safe(v) for v in value]
-    return value
 
 
 def format_metrics_table(metrics: Sequence[dict[str, Any]]) -> str:
@@ -143,7 +132,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     metrics = [r.metrics() for r in results]
     if args.json:
-        print(json.dumps(json_safe(metrics if args.compare else metrics[0]), indent=2))
+        print(dumps(metrics if args.compare else metrics[0], indent=2))
     else:
         print(format_metrics_table(metrics))
     return 0

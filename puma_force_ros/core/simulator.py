@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from puma_force_ros import graph
 from puma_force_ros.core.control import ForcePositionController
 from puma_force_ros.core.plant import Plant
 from puma_force_ros.core.scenario import Scenario
@@ -27,30 +28,9 @@ from puma_force_ros.core.sensor import FtSensorModel
 
 __all__ = ['SIGNALS', 'SimulationResult', 'TickLoop', 'simulate']
 
-# name -> (shape per sample, unit) of every recorded signal
+# name -> (shape per sample, unit) of every recorded signal (the graph's signal table)
 SIGNALS: dict[str, tuple[tuple[int, ...], str]] = {
-    'q': ((3,), 'rad'),
-    'qd': ((3,), 'rad/s'),
-    'tau': ((3,), 'N m'),
-    'tau_command': ((3,), 'N m'),
-    'x': ((3,), 'm'),
-    'xd': ((3,), 'm/s'),
-    'x_d': ((3,), 'm'),
-    'xd_d': ((3,), 'm/s'),
-    'xdd_d': ((3,), 'm/s^2'),
-    'x_c': ((3,), 'm'),
-    'dx': ((3,), 'm'),
-    'f_e': ((3,), 'N'),
-    'f_meas': ((3,), 'N'),
-    'f_d': ((3,), 'N'),
-    'force_error': ((3,), 'N'),
-    'v': ((3,), 'N'),
-    'phi': ((3,), 'N'),
-    'weight_norms': ((3,), '1'),
-    'normal': ((3,), '1'),
-    'stiffness': ((), 'N/m'),
-    'penetration': ((), 'm'),
-}
+    s.name: (s.shape, s.unit) for s in graph.SIGNALS}
 
 
 @dataclass

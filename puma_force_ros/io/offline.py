@@ -1,10 +1,10 @@
 """Offline runs as graph logs, and any run log back into a `SimulationResult`.
 
 `write_simulation_mcap` writes an offline run (``puma_force_ros.core.simulator.simulate``) as
-the MCAP file a recorded lockstep graph run produces: the same topics and types (those of
-``puma_force_ros.nodes.conversions.TOPICS`` that carry tick data), the same stamps
-t_k = k T_e, messages built by the same conversion functions the nodes use and serialized
-with ``rclpy.serialization.serialize_message``, and the same metadata records:
+the MCAP file a recorded lockstep graph run produces: the same topics and types (the tick
+topics of `puma_force_ros.graph`), the same stamps t_k = k T_e, messages built by the same
+encoders the nodes use (`puma_force_ros.messages.encode`) and serialized with
+``rclpy.serialization.serialize_message``, and the same metadata records:
 
 - ``scenario``: ``{'name': <scenario name>}``;
 - ``parameters``: ``{<node>: <JSON object of that node's parameters>}`` for every node;
@@ -15,7 +15,10 @@ scenario is rebuilt from the ``parameters`` record (``build_scenario``) and ever
 ``SIMULATIONS`` is taken from the topics or, when no topic carries it, computed from the
 scenario exactly as the simulator does (contact normal, penetration and stiffness from the
 true surface at the true arm's X; Xdot from the controller model's Jacobian). So
-``compute_metrics(read_run(log))`` scores graph and offline logs alike.
+``compute_metrics(read_run(log))`` scores graph and offline logs alike. `read_run` decodes
+with ``mcap_ros2`` (from the message definitions, without rclpy) and the decoders of
+`puma_force_ros.messages.decode`, so reading a log needs no ROS installation but the message
+definitions.
 
 Differences from a graph log, by construction: log time equals the stamp (there is no
 receive time offline); /diagnostics (1 Hz of wall time in the graph) is not written; the
@@ -25,19 +28,23 @@ command carries the applied torque, which equals the controller's unless it satu
 from __future__ import annotations
 
 from collections.abc import Mapping
-import importlib
 import json
 import os
 from typing import Any
 
 import numpy as np
 
+from puma_force_ros import graph
 from puma_force_ros.core.model import Puma3Arm
 from puma_force_ros.core.scenario import Scenario, build_scenario
 from puma_force_ros.core.simulator import SIGNALS, SimulationResult
-from puma_force_ros.errors import ConfigurationError, LogFileError
+from puma_force_ros.errors import ConfigurationError, LogFileError, MessageRejectedError
 from puma_force_ros.io.mcap_log import McapLogReader, McapLogWriter, library_version
+from puma_force_ros.io.msgdefs import message_definition, normalize_type_name
 from puma_force_ros.io.qos import qos_yaml
+from puma_force_ros.messages import decode
+from puma_force_ros.messages.common import message_class, tick_index, tick_ns
+from puma_force_ros.strict_json import json_safe
 
 __all__ = [
     'METADATA_PARAMETERS',
@@ -59,36 +66,9 @@ METADATA_VERSION = 'version'
 PUBLISHER_DEPTH = 1000
 
 #: Topics carrying one message per control tick, in the order of one lockstep tick.
-TICK_TOPICS: tuple[str, ...] = (
-    '/clock',
-    '/joint_states',
-    '/contact/wrench',
-    '/ft_sensor/wrench',
-    '/reference/trajectory',
-    '/reference/wrench',
-    '/effort_controller/commands',
-    '/controller/position',
-    '/controller/position_command',
-    '/controller/force_offset',
-    '/controller/force_error',
-    '/controller/disturbance',
-    '/controller/compensation',
-    '/controller/network_weights',
-)
+TICK_TOPICS: tuple[str, ...] = tuple(t.ros_name for t in graph.tick_topics())
 
-_WRENCH_SIGNALS = {'/contact/wrench': 'f_e', '/ft_sensor/wrench': 'f_meas',
-                   '/reference/wrench': 'f_d'}
-_NODES = ('plant', 'ft_sensor', 'trajectory', 'controller')
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
+_COMMAND = graph.topic('effort_controller/commands').ros_name
 
 
 def run_metadata(
@@ -111,7 +91,7 @@ def run_metadata(
     return {
         METADATA_SCENARIO: {'name': str(scenario_name)},
         METADATA_PARAMETERS: {
-            str(node): json.dumps({k: _jsonable(v) for k, v in values.items()}, sort_keys=True)
+            str(node): json.dumps(json_safe(dict(values)), sort_keys=True)
             for node, values in parameters.items()
         },
         METADATA_VERSION: {'puma_force_ros': library_version()},
@@ -182,8 +162,7 @@ def write_simulation_mcap(
     """
     from rclpy.serialization import serialize_message
 
-    from puma_force_ros.core.reference import ReferenceSample
-    from puma_force_ros.nodes import conversions as cv
+    from puma_force_ros.messages.encode import tick_messages
 
     scenario = result.scenario
     params = parameters if parameters is not None else _parameters_for(scenario)
@@ -191,55 +170,23 @@ def write_simulation_mcap(
     s = result.signals
     n = len(result.t)
     qos = qos_yaml({'depth': PUBLISHER_DEPTH})
+    types = graph.topic_types()
+    carried = [name for spec in graph.tick_topics() for name in spec.signals]
     with McapLogWriter(
         path, compression=compression, chunk_size=chunk_size,
         metadata=run_metadata(scenario.name, params), overwrite=overwrite,
     ) as log:
         for topic in TICK_TOPICS:
-            log.add_topic(topic, cv.TOPICS[topic], qos)
+            log.add_topic(topic, types[topic], qos)
         zeros = np.zeros(3)
         for k in range(n):
-            ns = cv.tick_ns(k, te)
-            traj, f_d = cv.reference_msgs(
-                ns, ReferenceSample(k * te, s['x_d'][k], s['xd_d'][k], s['xdd_d'][k],
-                                    s['f_d'][k]),
-            )
-            messages: list[tuple[str, Any]] = [
-                ('/clock', cv.clock_msg(ns)),
-                ('/joint_states', cv.joint_state_msg(
-                    ns, s['q'][k], s['qd'][k], s['tau'][k - 1] if k else zeros)),
-                ('/contact/wrench', cv.wrench_msg(ns, s['f_e'][k])),
-                ('/ft_sensor/wrench', cv.wrench_msg(ns, s['f_meas'][k])),
-                ('/reference/trajectory', traj),
-                ('/reference/wrench', f_d),
-                ('/effort_controller/commands', cv.command_msg(s['tau_command'][k])),
-            ]
-            for topic, name in cv.CONTROLLER_SIGNALS.items():
-                messages.append((topic, cv.vector3_msg(ns, s[name][k])))
-            for topic, msg in messages:
+            ns = tick_ns(k, te)
+            values = {name: s[name][k] for name in carried}
+            # The joint state's effort: the torque the plant applied over the last period.
+            effort = s['tau'][k - 1] if k else zeros
+            for topic, msg in tick_messages(ns, values, effort):
                 log.write(topic, serialize_message(msg), ns, ns)
         return log.path
-
-
-def message_class(type_name: str) -> type:
-    """The Python class of a message type, e.g. ``'sensor_msgs/msg/JointState'``.
-
-    Raises
-    ------
-    MessageDefinitionError
-        If the name is malformed or the interface package is not installed.
-    """
-    from puma_force_ros.errors import MessageDefinitionError
-    from puma_force_ros.io.msgdefs import normalize_type_name
-
-    package, _, name = normalize_type_name(type_name).split('/')
-    try:
-        module = importlib.import_module(f'{package}.msg')
-        return getattr(module, name)
-    except (ImportError, AttributeError) as exc:
-        raise MessageDefinitionError(
-            f'Message type {type_name!r} is not installed as a Python module ({exc}).'
-        ) from exc
 
 
 def _log_parameters(reader: McapLogReader) -> dict[str, dict[str, Any]]:
@@ -264,7 +211,7 @@ def _log_parameters(reader: McapLogReader) -> dict[str, dict[str, Any]]:
                 f'Log {reader.path}: the parameters of node {node!r} are not a JSON object.'
             )
         params[node] = values
-    missing = [node for node in _NODES if node not in params]
+    missing = [node for node in graph.node_names(in_loop=True) if node not in params]
     if missing:
         raise LogFileError(
             f'Log {reader.path} holds no parameters for node(s) {missing}, so its scenario '
@@ -303,54 +250,49 @@ def read_run(path: str | os.PathLike[str]) -> SimulationResult:
     RuntimeWarning
         If the file is truncated.
     """
-    from rclpy.serialization import deserialize_message
-
-    from puma_force_ros.nodes import conversions as cv
-
     with McapLogReader(path) as reader:
         params = _log_parameters(reader)
         scenario = build_scenario(params)
         te = scenario.control_period_s
         present = [t for t in TICK_TOPICS if t in reader.topics()]
-        types = {t: message_class(reader.topics()[t]) for t in present}
+        decoders = {t: _decoder(reader.topics()[t]) for t in present}
         by_tick: dict[str, dict[int, Any]] = {t: {} for t in present}
-        commands: list[np.ndarray] = []
+        commands: list[dict[str, np.ndarray]] = []
         for raw in reader.messages(present):
-            msg = deserialize_message(raw.data, types[raw.topic])
+            msg = decoders[raw.topic](raw.data)
             try:
-                if raw.topic == '/effort_controller/commands':
+                if raw.topic == _COMMAND:
                     # No stamp: the k-th command answers tick k (lockstep order).
-                    commands.append(cv.command_array(msg))
+                    commands.append(decode.decode_signals(raw.topic, msg))
                     continue
                 if raw.topic == '/clock':
-                    k = cv.tick_index(cv.clock_ns(msg), te)
-                    by_tick[raw.topic][k] = None
+                    k = tick_index(decode.clock_ns(msg), te)
+                    by_tick[raw.topic][k] = {}
                     continue
-                k = cv.tick_index(cv.stamp_ns(msg), te)
-                by_tick[raw.topic][k] = _values(raw.topic, msg, cv)
-            except cv.MessageRejectedError as exc:
+                k = tick_index(decode.stamp_ns(msg), te)
+                by_tick[raw.topic][k] = decode.decode_signals(raw.topic, msg)
+            except MessageRejectedError as exc:
                 raise LogFileError(
                     f'Log {reader.path}: a {raw.topic} message is not valid ({exc}).'
                 ) from exc
-    if '/effort_controller/commands' in by_tick:
-        by_tick['/effort_controller/commands'] = dict(enumerate(commands))
+    if _COMMAND in by_tick:
+        by_tick[_COMMAND] = dict(enumerate(commands))
     return _result(scenario, by_tick, str(path))
 
 
-def _values(topic: str, msg: Any, cv: Any) -> Any:
-    if topic == '/joint_states':
-        return cv.joint_state_arrays(msg)
-    if topic in _WRENCH_SIGNALS:
-        return msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z
-    if topic == '/reference/trajectory':
-        point = msg.points[0]
-        return tuple(
-            np.array([v.x, v.y, v.z]) for v in (
-                point.transforms[0].translation, point.velocities[0].linear,
-                point.accelerations[0].linear,
-            )
-        )
-    return msg.vector.x, msg.vector.y, msg.vector.z
+def _decoder(type_name: str) -> Any:
+    """A function CDR bytes -> message object of ``type_name``, built by ``mcap_ros2`` from
+    the installed message definition (no rclpy)."""
+    from mcap.records import Schema
+    from mcap_ros2.decoder import DecoderFactory
+
+    name = normalize_type_name(type_name)
+    schema = Schema(id=1, name=name, encoding='ros2msg',
+                    data=message_definition(name).encode())
+    decoder = DecoderFactory().decoder_for('cdr', schema)
+    if decoder is None:
+        raise LogFileError(f'mcap_ros2 has no CDR decoder for {type_name!r}.')
+    return decoder
 
 
 def _complete_ticks(by_tick: Mapping[str, Mapping[int, Any]]) -> int:
@@ -362,8 +304,6 @@ def _complete_ticks(by_tick: Mapping[str, Mapping[int, Any]]) -> int:
 
 
 def _result(scenario: Scenario, by_tick: dict[str, dict[int, Any]], path: str) -> SimulationResult:
-    from puma_force_ros.nodes.conversions import CONTROLLER_SIGNALS
-
     n = _complete_ticks(by_tick) if by_tick else 0
     if n == 0:
         raise LogFileError(
@@ -371,31 +311,15 @@ def _result(scenario: Scenario, by_tick: dict[str, dict[int, Any]], path: str) -
         )
     te = scenario.control_period_s
     signals: dict[str, np.ndarray] = {}
-
-    def column(topic: str) -> list[Any]:
-        return [by_tick[topic][k] for k in range(n)]
-
-    if '/joint_states' in by_tick:
-        states = column('/joint_states')
-        signals['q'] = np.array([s[0] for s in states])
-        signals['qd'] = np.array([s[1] for s in states])
+    for topic, ticks in by_tick.items():
+        for name in graph.topic(topic).signals:
+            signals[name] = np.array([ticks[k][name] for k in range(n)], dtype=float)
     saturations = 0
-    if '/effort_controller/commands' in by_tick:
-        command = np.array(column('/effort_controller/commands'))
+    if 'tau_command' in signals:
+        command = signals['tau_command']
         limit = np.asarray(scenario.plant.torque_limit_n_m)
-        signals['tau_command'] = command
         signals['tau'] = np.clip(command, -limit, limit)
         saturations = int(np.count_nonzero(np.any(signals['tau'] != command, axis=1)))
-    for topic, name in _WRENCH_SIGNALS.items():
-        if topic in by_tick:
-            signals[name] = np.array(column(topic), dtype=float)
-    if '/reference/trajectory' in by_tick:
-        refs = column('/reference/trajectory')
-        for i, name in enumerate(('x_d', 'xd_d', 'xdd_d')):
-            signals[name] = np.array([r[i] for r in refs])
-    for topic, name in CONTROLLER_SIGNALS.items():
-        if topic in by_tick:
-            signals[name] = np.array(column(topic), dtype=float)
     if 'q' in signals:
         _derived(scenario, signals, n)
     t = np.arange(n) * te

@@ -1,0 +1,304 @@
+"""The graph contract: nodes, topics, signals and controller signals, as data.
+
+ROS-free and dependency-free (frozen dataclasses and tuples, nothing imported from the
+package but `errors`), so that the core, io/, the nodes and the launcher can all iterate the
+same tables. Every other table of the graph derives from these: the launcher's start order
+and restartable nodes, ``parameters.NODE_NAMES``, the monitor's subscriptions, the recorder's
+contract topics, the offline MCAP writer and reader, report's needed topics, the simulator's
+signal list and the message layer's ``TOPICS`` / ``CONTROLLER_SIGNALS``.
+
+Topic names are written relative (``'joint_states'``); only ``/clock`` and ``/diagnostics``,
+whose names ROS fixes, are absolute. `ros_name` gives the name the nodes use today (the
+absolute ``'/joint_states'``); putting the graph in a namespace is the one line of
+`ros_name`.
+
+Adding a node: one `NodeSpec` row in `NODES` (plus its module, its parameter schema and its
+console script). Adding a controller signal: one `SignalSpec` row in `SIGNALS` and one
+`ControllerSignal` row in `CONTROLLER_SIGNAL_SPECS` (plus the field of ``ControllerOutput``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = [
+    'CONTROLLER_SIGNAL_SPECS',
+    'NODES',
+    'QOS_CLASSES',
+    'SIGNALS',
+    'TOPIC_SPECS',
+    'ControllerSignal',
+    'NodeSpec',
+    'SignalSpec',
+    'TopicSpec',
+    'carrier',
+    'controller_signals',
+    'node',
+    'node_names',
+    'ros_name',
+    'start_order',
+    'tick_topics',
+    'topic',
+    'topic_types',
+]
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One node of the graph.
+
+    Attributes
+    ----------
+    name : str
+        Node name (also its parameter section and console script).
+    module : str
+        Python module run as ``python -m <module>``.
+    start_order : int
+        The launcher starts the nodes by increasing order.
+    restartable : bool
+        Whether ``bringup --restart`` may restart it when it dies.
+    launched : bool
+        Whether the launcher starts it by default (``--no-record`` leaves out the recorder
+        only: it is the one node of the graph that is optional).
+    in_loop : bool
+        Part of the control loop: its parameters build the scenario.
+    """
+
+    name: str
+    module: str
+    start_order: int
+    restartable: bool
+    launched: bool = True
+    in_loop: bool = True
+
+
+@dataclass(frozen=True)
+class SignalSpec:
+    """One recorded signal of a run (a key of ``SimulationResult.signals``).
+
+    Attributes
+    ----------
+    name : str
+        Signal name.
+    shape : tuple of int
+        Shape of one sample: (3,) or () for a scalar.
+    unit : str
+        SI unit of the samples.
+    derived_from : str or None
+        For a signal no topic carries: the (relative) topic it is computed from.
+    """
+
+    name: str
+    shape: tuple[int, ...]
+    unit: str
+    derived_from: str | None = None
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    """One topic of the graph.
+
+    Attributes
+    ----------
+    name : str
+        Relative name ('joint_states'), absolute only where ROS fixes it ('/clock').
+    type_name : str
+        Message type, 'pkg/msg/Type'.
+    publisher : str
+        The node that publishes it (``'*'``: every node).
+    per_tick : bool
+        One message per control tick (a tick topic), in the order of a lockstep tick.
+    qos : str
+        QoS class, one of `QOS_CLASSES` (mapped to a profile by the nodes).
+    signals : tuple of str
+        The `SIGNALS` it carries, in the message's order.
+    """
+
+    name: str
+    type_name: str
+    publisher: str
+    per_tick: bool
+    qos: str
+    signals: tuple[str, ...] = ()
+
+    @property
+    def ros_name(self) -> str:
+        """The name the nodes publish it under (`ros_name`)."""
+        return ros_name(self.name)
+
+
+@dataclass(frozen=True)
+class ControllerSignal:
+    """An internal signal of the controller published on its own topic.
+
+    Attributes
+    ----------
+    field : str
+        Attribute of ``core.control.ControllerOutput`` (also the `SIGNALS` name).
+    topic : str
+        Relative topic name.
+    """
+
+    field: str
+    topic: str
+
+
+#: QoS classes of the topics: 'loop' (reliable, keep-last 1000, transient local: nothing of
+#: the control loop may be lost), 'diagnostics' (rclpy's default depth 10).
+QOS_CLASSES: tuple[str, ...] = ('loop', 'diagnostics')
+
+NODES: tuple[NodeSpec, ...] = (
+    NodeSpec('plant', 'puma_force_ros.nodes.plant_node', 4, restartable=False),
+    NodeSpec('ft_sensor', 'puma_force_ros.nodes.ft_sensor_node', 1, restartable=True),
+    NodeSpec('trajectory', 'puma_force_ros.nodes.trajectory_node', 2, restartable=False),
+    NodeSpec('controller', 'puma_force_ros.nodes.controller_node', 3, restartable=False),
+    # First, so that it sees the first tick; the plant (which drives the ticks) last.
+    NodeSpec('recorder', 'puma_force_ros.nodes.recorder_node', 0, restartable=True,
+             in_loop=False),
+)
+
+#: Every signal of a run: name, shape per sample, unit, and for those no topic carries the
+#: topic they are computed from.
+SIGNALS: tuple[SignalSpec, ...] = (
+    SignalSpec('q', (3,), 'rad'),
+    SignalSpec('qd', (3,), 'rad/s'),
+    SignalSpec('tau', (3,), 'N m', derived_from='effort_controller/commands'),
+    SignalSpec('tau_command', (3,), 'N m'),
+    SignalSpec('x', (3,), 'm'),
+    SignalSpec('xd', (3,), 'm/s', derived_from='joint_states'),
+    SignalSpec('x_d', (3,), 'm'),
+    SignalSpec('xd_d', (3,), 'm/s'),
+    SignalSpec('xdd_d', (3,), 'm/s^2'),
+    SignalSpec('x_c', (3,), 'm'),
+    SignalSpec('dx', (3,), 'm'),
+    SignalSpec('f_e', (3,), 'N'),
+    SignalSpec('f_meas', (3,), 'N'),
+    SignalSpec('f_d', (3,), 'N'),
+    SignalSpec('force_error', (3,), 'N'),
+    SignalSpec('v', (3,), 'N'),
+    SignalSpec('phi', (3,), 'N'),
+    SignalSpec('weight_norms', (3,), '1'),
+    SignalSpec('normal', (3,), '1', derived_from='joint_states'),
+    SignalSpec('stiffness', (), 'N/m', derived_from='joint_states'),
+    SignalSpec('penetration', (), 'm', derived_from='joint_states'),
+)
+
+#: The controller's internal signals, each on its own Vector3Stamped topic.
+CONTROLLER_SIGNAL_SPECS: tuple[ControllerSignal, ...] = (
+    ControllerSignal('x', 'controller/position'),
+    ControllerSignal('x_c', 'controller/position_command'),
+    ControllerSignal('dx', 'controller/force_offset'),
+    ControllerSignal('force_error', 'controller/force_error'),
+    ControllerSignal('v', 'controller/disturbance'),
+    ControllerSignal('phi', 'controller/compensation'),
+    ControllerSignal('weight_norms', 'controller/network_weights'),
+)
+
+_VECTOR3_STAMPED = 'geometry_msgs/msg/Vector3Stamped'
+_WRENCH_STAMPED = 'geometry_msgs/msg/WrenchStamped'
+
+#: Every topic, tick topics in the order of one lockstep tick.
+TOPIC_SPECS: tuple[TopicSpec, ...] = (
+    TopicSpec('/clock', 'rosgraph_msgs/msg/Clock', 'plant', True, 'loop'),
+    TopicSpec('joint_states', 'sensor_msgs/msg/JointState', 'plant', True, 'loop',
+              ('q', 'qd')),
+    TopicSpec('contact/wrench', _WRENCH_STAMPED, 'plant', True, 'loop', ('f_e',)),
+    TopicSpec('ft_sensor/wrench', _WRENCH_STAMPED, 'ft_sensor', True, 'loop', ('f_meas',)),
+    TopicSpec('reference/trajectory', 'trajectory_msgs/msg/MultiDOFJointTrajectory',
+              'trajectory', True, 'loop', ('x_d', 'xd_d', 'xdd_d')),
+    TopicSpec('reference/wrench', _WRENCH_STAMPED, 'trajectory', True, 'loop', ('f_d',)),
+    TopicSpec('effort_controller/commands', 'std_msgs/msg/Float64MultiArray', 'controller',
+              True, 'loop', ('tau_command',)),
+    *(TopicSpec(s.topic, _VECTOR3_STAMPED, 'controller', True, 'loop', (s.field,))
+      for s in CONTROLLER_SIGNAL_SPECS),
+    TopicSpec('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', '*', False,
+              'diagnostics'),
+)
+
+
+def ros_name(name: str) -> str:
+    """The ROS name of a graph topic as the nodes use it: absolute, in the root namespace.
+
+    The one place to change when the graph moves into a namespace (the nodes then use the
+    relative names and the node's namespace resolves them).
+    """
+    return name if name.startswith('/') else '/' + name
+
+
+def _strip(name: str) -> str:
+    """A topic's relative graph name from either form ('/joint_states' -> 'joint_states')."""
+    for spec in TOPIC_SPECS:
+        if name in (spec.name, spec.ros_name):
+            return spec.name
+    return name
+
+
+def topic(name: str) -> TopicSpec:
+    """The `TopicSpec` of a topic, given relative or as `ros_name` gives it.
+
+    Raises
+    ------
+    KeyError
+        If the graph has no such topic.
+    """
+    wanted = _strip(name)
+    for spec in TOPIC_SPECS:
+        if spec.name == wanted:
+            return spec
+    raise KeyError(f'the graph has no topic {name!r}; see puma_force_ros.graph.TOPIC_SPECS.')
+
+
+def node(name: str) -> NodeSpec:
+    """The `NodeSpec` of a node.
+
+    Raises
+    ------
+    KeyError
+        If the graph has no such node.
+    """
+    for spec in NODES:
+        if spec.name == name:
+            return spec
+    raise KeyError(f'the graph has no node {name!r}; known nodes: {list(node_names())}.')
+
+
+def node_names(*, in_loop: bool | None = None) -> tuple[str, ...]:
+    """Node names in `NODES` order (only those with ``in_loop`` equal to it, when given)."""
+    return tuple(n.name for n in NODES if in_loop is None or n.in_loop == in_loop)
+
+
+def start_order() -> tuple[str, ...]:
+    """Node names in the order the launcher starts them."""
+    return tuple(n.name for n in sorted(NODES, key=lambda n: n.start_order))
+
+
+def tick_topics() -> tuple[TopicSpec, ...]:
+    """The topics carrying one message per tick, in the order of one lockstep tick."""
+    return tuple(t for t in TOPIC_SPECS if t.per_tick)
+
+
+def topic_types() -> dict[str, str]:
+    """{ROS name: message type} of every topic."""
+    return {t.ros_name: t.type_name for t in TOPIC_SPECS}
+
+
+def controller_signals() -> dict[str, str]:
+    """{ROS name of the topic: field of ``ControllerOutput``} of the controller signals."""
+    return {ros_name(s.topic): s.field for s in CONTROLLER_SIGNAL_SPECS}
+
+
+def carrier(signal: str) -> TopicSpec:
+    """The topic a signal comes from: the one carrying it, else the one it is derived from.
+
+    Raises
+    ------
+    KeyError
+        If no topic carries the signal and it is not derived.
+    """
+    for spec in TOPIC_SPECS:
+        if signal in spec.signals:
+            return spec
+    for s in SIGNALS:
+        if s.name == signal and s.derived_from is not None:
+            return topic(s.derived_from)
+    raise KeyError(f'no topic carries signal {signal!r}; see puma_force_ros.graph.SIGNALS.')

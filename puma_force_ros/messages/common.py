@@ -1,0 +1,189 @@
+"""Constants of the message contract, tick stamps and input guards (no message imports).
+
+Stamps: tick k of a run with control period T_e [s] is stamped ``tick_ns(k, T_e)``;
+``tick_index`` maps a stamp back to k and refuses stamps off the tick grid, so every node
+recovers t_k = k T_e exactly as the offline simulator computes it.
+
+`TOPICS` ({topic: 'pkg/msg/Type'}) and `CONTROLLER_SIGNALS` ({topic: field of
+``ControllerOutput``}) derive from `puma_force_ros.graph`.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+from puma_force_ros import graph
+from puma_force_ros.errors import MessageDefinitionError, MessageRejectedError
+
+__all__ = [
+    'BASE_FRAME',
+    'COMMAND_LABEL',
+    'CONTROLLER_SIGNALS',
+    'JOINT_NAMES',
+    'MAX_ABS',
+    'NS_PER_S',
+    'REFERENCE_JOINT',
+    'REJECTION_REASONS',
+    'TOPICS',
+    'RejectionCounter',
+    'StampGuard',
+    'message_class',
+    'tick_index',
+    'tick_ns',
+]
+
+BASE_FRAME = 'base_link'
+JOINT_NAMES: tuple[str, str, str] = ('joint_1', 'joint_2', 'joint_3')
+REFERENCE_JOINT = 'wrist_center'
+COMMAND_LABEL = 'joints'
+
+#: Every topic of the graph and its type.
+TOPICS: dict[str, str] = graph.topic_types()
+
+#: Controller signal topic -> attribute of `ControllerOutput` it carries.
+CONTROLLER_SIGNALS: dict[str, str] = graph.controller_signals()
+
+#: Reason keys of `MessageRejectedError` (the counters the nodes report on /diagnostics).
+REJECTION_REASONS: tuple[str, ...] = (
+    'non_finite',
+    'out_of_bounds',
+    'wrong_length',
+    'wrong_names',
+    'wrong_frame',
+    'bad_stamp',
+    'off_grid_stamp',
+    'duplicate_stamp',
+    'past_stamp',
+    'future_stamp',
+    'mismatched_stamps',
+)
+
+NS_PER_S = 1_000_000_000
+
+#: Largest magnitude any input component may have: beyond it a value is a fault, not a
+#: measurement, and would overflow the control law's state (SI units: rad, N, m, N m).
+MAX_ABS = 1.0e9
+
+
+def message_class(type_name: str) -> type:
+    """The Python class of a message type, 'pkg/msg/Type' or 'pkg/Type' (e.g. of `TOPICS`).
+
+    Raises
+    ------
+    MessageDefinitionError
+        If the name is malformed or the interface package is not installed.
+    """
+    parts = type_name.split('/') if isinstance(type_name, str) else []
+    if len(parts) == 2:
+        parts = [parts[0], 'msg', parts[1]]
+    if len(parts) != 3 or parts[1] != 'msg' or not all(parts):
+        raise MessageDefinitionError(
+            f'{type_name!r} is not a ROS 2 message type name; expected the form '
+            "'package/msg/Type', e.g. 'sensor_msgs/msg/JointState'."
+        )
+    package, kind, name = parts
+    try:
+        return getattr(importlib.import_module(f'{package}.{kind}'), name)
+    except (ImportError, AttributeError) as exc:
+        raise MessageDefinitionError(
+            f'Message type {type_name!r} is not installed as a Python module ({exc}).'
+        ) from exc
+
+
+def tick_ns(k: int, period_s: float) -> int:
+    """Stamp of tick ``k`` [ns]: round(k T_e 1e9)."""
+    return int(round(k * period_s * NS_PER_S))
+
+
+def tick_index(ns: int, period_s: float, tolerance_ns: int = 1000) -> int:
+    """The tick k whose stamp is ``ns`` [ns]; refuses stamps off the tick grid.
+
+    Raises
+    ------
+    MessageRejectedError
+        'off_grid_stamp' when ``ns`` is further than ``tolerance_ns`` from every tick.
+    """
+    k = int(round(ns / (period_s * NS_PER_S)))
+    if abs(tick_ns(k, period_s) - ns) > tolerance_ns:
+        raise MessageRejectedError(
+            'off_grid_stamp',
+            f'stamp {ns} ns is not on the tick grid of T_e = {period_s} s '
+            f'(nearest tick {k} at {tick_ns(k, period_s)} ns).',
+        )
+    return k
+
+
+class StampGuard:
+    """Refuses stamps that repeat, go backwards or jump too far ahead of the present.
+
+    Parameters
+    ----------
+    period_s : float
+        Control period T_e [s]; stamps must lie on its grid.
+    future_horizon_ns : int
+        How far a stamp may lie ahead of ``now`` [ns]; ``now`` is the later of the node's
+        clock and the last accepted stamp (the node's clock may lag the data: /clock and
+        the data are separate topics).
+    what : str
+        Name of the input, for the messages.
+    """
+
+    def __init__(self, period_s: float, future_horizon_ns: int, what: str = 'message') -> None:
+        self.period_s = period_s
+        self.future_horizon_ns = int(future_horizon_ns)
+        self.what = what
+        self.last_ns: int | None = None
+        self.last_tick: int | None = None
+
+    def check(self, ns: int, now_ns: int) -> int:
+        """Return the tick index of ``ns`` if it is acceptable, else raise `MessageRejectedError`.
+
+        Does not record ``ns``; call `accept` once the whole message has been validated.
+        """
+        k = tick_index(ns, self.period_s)
+        last = self.last_tick
+        if last is not None and k == last:
+            raise MessageRejectedError(
+                'duplicate_stamp',
+                f'{self.what} stamp {ns} ns repeats tick {k}, the last accepted one.',
+            )
+        if last is not None and k < last:
+            raise MessageRejectedError(
+                'past_stamp',
+                f'{self.what} stamp {ns} ns (tick {k}) is older than the last accepted '
+                f'tick {last}.',
+            )
+        present = max(now_ns, self.last_ns if self.last_ns is not None else 0)
+        if ns > present + self.future_horizon_ns:
+            raise MessageRejectedError(
+                'future_stamp',
+                f'{self.what} stamp {ns} ns lies more than {self.future_horizon_ns} ns ahead '
+                f'of the present ({present} ns).',
+            )
+        return k
+
+    def accept(self, ns: int) -> None:
+        """Record ``ns`` (on the grid) as the last accepted stamp."""
+        self.last_ns = ns
+        self.last_tick = tick_index(ns, self.period_s)
+
+    def reset(self) -> None:
+        """Forget the last stamp (time jumped back, e.g. a new run)."""
+        self.last_ns = None
+        self.last_tick = None
+
+
+class RejectionCounter:
+    """Counts rejected inputs per reason (every reason listed, zeros included)."""
+
+    def __init__(self) -> None:
+        self.counts: dict[str, int] = dict.fromkeys(REJECTION_REASONS, 0)
+
+    def add(self, reason: str) -> None:
+        """Count one rejection."""
+        self.counts[reason] = self.counts.get(reason, 0) + 1
+
+    @property
+    def total(self) -> int:
+        """All rejections."""
+        return sum(self.counts.values())

@@ -1,0 +1,215 @@
+"""Decoders: message -> numpy in SI units (REP-103), validated; one per topic.
+
+Every decoder reads attributes only (``msg.header.stamp.sec``, ``msg.wrench.force.x``, ...),
+so it takes an rclpy message or an object ``mcap_ros2`` decoded without rclpy alike, and this
+module imports no message package. A decoder validates what it reads and raises
+`MessageRejectedError` with a short ``reason`` key (counted by the nodes) and a sentence
+naming the offending values. Nothing non-finite ever leaves a decoder.
+
+`decode_signals` is the per-topic table: {signal of `puma_force_ros.graph`: value} of one
+message of any tick topic.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from typing import Any
+
+import numpy as np
+
+from puma_force_ros import graph
+from puma_force_ros.core.reference import ReferenceSample
+from puma_force_ros.errors import MessageRejectedError
+from puma_force_ros.messages.common import (
+    BASE_FRAME,
+    JOINT_NAMES,
+    MAX_ABS,
+    NS_PER_S,
+    REFERENCE_JOINT,
+    tick_index,
+)
+
+__all__ = [
+    'clock_ns',
+    'command_array',
+    'decode_signals',
+    'finite_vector3',
+    'joint_state_arrays',
+    'reference_arrays',
+    'reference_sample',
+    'stamp_ns',
+    'stamp_to_ns',
+    'vector3_array',
+    'wrench_force',
+]
+
+
+def stamp_to_ns(stamp: Any) -> int:
+    """Integer nanoseconds of a ``builtin_interfaces/Time``; refuses malformed stamps."""
+    sec, nanosec = int(stamp.sec), int(stamp.nanosec)
+    if sec < 0 or not 0 <= nanosec < NS_PER_S:
+        raise MessageRejectedError(
+            'bad_stamp', f'stamp sec={sec}, nanosec={nanosec} is not a valid time >= 0.'
+        )
+    return sec * NS_PER_S + nanosec
+
+
+def stamp_ns(msg: Any) -> int:
+    """The header stamp of a stamped message [ns]."""
+    return stamp_to_ns(msg.header.stamp)
+
+
+def clock_ns(msg: Any) -> int:
+    """The time of a /clock message [ns]."""
+    return stamp_to_ns(msg.clock)
+
+
+def finite_vector3(values: Iterable[float], what: str) -> np.ndarray:
+    """``values`` as a finite float array of shape (3,), or `MessageRejectedError`."""
+    try:
+        arr = np.array(list(values), dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise MessageRejectedError(
+            'wrong_length', f'{what} is not a list of numbers: {exc}.'
+        ) from exc
+    if arr.shape != (3,):
+        raise MessageRejectedError(
+            'wrong_length', f'{what} must hold 3 numbers, got {arr.size}: {arr.tolist()}.'
+        )
+    if not np.isfinite(arr).all():
+        raise MessageRejectedError('non_finite', f'{what} must be finite, got {arr.tolist()}.')
+    if np.abs(arr).max() > MAX_ABS:
+        raise MessageRejectedError(
+            'out_of_bounds', f'{what} must stay within +-{MAX_ABS:g}, got {arr.tolist()}.'
+        )
+    return arr
+
+
+def _xyz(v: Any) -> tuple[float, float, float]:
+    return (v.x, v.y, v.z)
+
+
+def _check_frame(frame_id: str, what: str) -> None:
+    if frame_id != BASE_FRAME:
+        raise MessageRejectedError(
+            'wrong_frame', f'{what} frame_id must be {BASE_FRAME!r}, got {frame_id!r}.'
+        )
+
+
+def vector3_array(msg: Any) -> np.ndarray:
+    """The (3,) vector of a Vector3Stamped, validated."""
+    _check_frame(msg.header.frame_id, 'vector')
+    return finite_vector3(_xyz(msg.vector), 'vector')
+
+
+def joint_state_arrays(msg: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(q [rad], qd [rad/s], effort [N m]), each (3,), ordered joint_1..joint_3; validated.
+
+    The names may come in any order (as JointState allows) but must be exactly the three
+    joints; effort may be empty (zeros).
+    """
+    names = list(msg.name)
+    if sorted(names) != sorted(JOINT_NAMES):
+        raise MessageRejectedError(
+            'wrong_names', f'joint names must be {list(JOINT_NAMES)} in any order, got {names}.'
+        )
+    if len(msg.position) != 3 or len(msg.velocity) != 3 or len(msg.effort) not in (0, 3):
+        raise MessageRejectedError(
+            'wrong_length',
+            f'joint state must hold 3 positions, 3 velocities and 0 or 3 efforts, got '
+            f'{len(msg.position)}, {len(msg.velocity)} and {len(msg.effort)}.',
+        )
+    order = [names.index(n) for n in JOINT_NAMES]
+    q = finite_vector3((msg.position[i] for i in order), 'joint position')
+    qd = finite_vector3((msg.velocity[i] for i in order), 'joint velocity')
+    if len(msg.effort):
+        effort = finite_vector3((msg.effort[i] for i in order), 'joint effort')
+    else:
+        effort = np.zeros(3)
+    return q, qd, effort
+
+
+def wrench_force(msg: Any) -> np.ndarray:
+    """The force (3,) [N] of a WrenchStamped, validated (torque must be finite too)."""
+    _check_frame(msg.header.frame_id, 'wrench')
+    finite_vector3(_xyz(msg.wrench.torque), 'wrench torque')
+    return finite_vector3(_xyz(msg.wrench.force), 'wrench force')
+
+
+def reference_arrays(traj: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(X_d [m], Xdot_d [m/s], Xddot_d [m/s^2]) of a /reference/trajectory; validated.
+
+    The one decoder of /reference/trajectory.
+    """
+    _check_frame(traj.header.frame_id, 'reference trajectory')
+    if list(traj.joint_names) != [REFERENCE_JOINT]:
+        raise MessageRejectedError(
+            'wrong_names',
+            f'reference joint_names must be [{REFERENCE_JOINT!r}], got {list(traj.joint_names)}.',
+        )
+    if len(traj.points) != 1:
+        raise MessageRejectedError(
+            'wrong_length', f'reference must hold exactly 1 point, got {len(traj.points)}.'
+        )
+    point = traj.points[0]
+    if len(point.transforms) != 1 or len(point.velocities) != 1 or len(point.accelerations) != 1:
+        raise MessageRejectedError(
+            'wrong_length',
+            f'reference point must hold 1 transform, 1 velocity and 1 acceleration, got '
+            f'{len(point.transforms)}, {len(point.velocities)} and {len(point.accelerations)}.',
+        )
+    x_d = finite_vector3(_xyz(point.transforms[0].translation), 'X_d')
+    xd_d = finite_vector3(_xyz(point.velocities[0].linear), 'Xdot_d')
+    xdd_d = finite_vector3(_xyz(point.accelerations[0].linear), 'Xddot_d')
+    return x_d, xd_d, xdd_d
+
+
+def reference_sample(traj: Any, wrench: Any, period_s: float | None = None) -> ReferenceSample:
+    """The `ReferenceSample` carried by a matching pair of reference messages; validated.
+
+    ``t_s`` is k T_e when ``period_s`` is given (the exact tick time), else the stamp [s].
+    """
+    _check_frame(traj.header.frame_id, 'reference trajectory')
+    ns = stamp_to_ns(traj.header.stamp)
+    wrench_ns = stamp_to_ns(wrench.header.stamp)
+    if ns != wrench_ns:
+        raise MessageRejectedError(
+            'mismatched_stamps',
+            f'reference trajectory stamp {ns} ns differs from reference wrench stamp '
+            f'{wrench_ns} ns.',
+        )
+    x_d, xd_d, xdd_d = reference_arrays(traj)
+    f_d = wrench_force(wrench)
+    t_s = tick_index(ns, period_s) * period_s if period_s is not None else ns / NS_PER_S
+    return ReferenceSample(t_s, x_d, xd_d, xdd_d, f_d)
+
+
+def command_array(msg: Any) -> np.ndarray:
+    """tau (3,) [N m] of a command, validated (an empty layout is accepted)."""
+    return finite_vector3(msg.data, 'joint torque command')
+
+
+#: Message type -> decoder returning the values of the topic's signals, in its order.
+_BY_TYPE: dict[str, Callable[[Any], tuple[np.ndarray, ...]]] = {
+    'sensor_msgs/msg/JointState': lambda m: joint_state_arrays(m)[:2],
+    'geometry_msgs/msg/WrenchStamped': lambda m: (wrench_force(m),),
+    'trajectory_msgs/msg/MultiDOFJointTrajectory': reference_arrays,
+    'std_msgs/msg/Float64MultiArray': lambda m: (command_array(m),),
+    'geometry_msgs/msg/Vector3Stamped': lambda m: (vector3_array(m),),
+}
+
+
+def decode_signals(topic: str, msg: Any) -> dict[str, np.ndarray]:
+    """{signal: value} of the `puma_force_ros.graph` signals one message of ``topic`` carries.
+
+    Raises
+    ------
+    MessageRejectedError
+        If the message is not valid.
+    KeyError
+        If ``topic`` is not a graph topic.
+    """
+    spec = graph.topic(topic)
+    if not spec.signals:
+        return {}
+    return dict(zip(spec.signals, _BY_TYPE[spec.type_name](msg), strict=True))
