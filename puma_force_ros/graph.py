@@ -225,12 +225,9 @@ def ros_name(name: str) -> str:
     return name if name.startswith('/') else '/' + name
 
 
-def _strip(name: str) -> str:
-    """A topic's relative graph name from either form ('/joint_states' -> 'joint_states')."""
-    for spec in TOPIC_SPECS:
-        if name in (spec.name, spec.ros_name):
-            return spec.name
-    return name
+#: Every topic by its relative and its ROS name.
+_BY_NAME: dict[str, TopicSpec] = {
+    **{t.name: t for t in TOPIC_SPECS}, **{ros_name(t.name): t for t in TOPIC_SPECS}}
 
 
 def topic(name: str) -> TopicSpec:
@@ -241,11 +238,12 @@ def topic(name: str) -> TopicSpec:
     KeyError
         If the graph has no such topic.
     """
-    wanted = _strip(name)
-    for spec in TOPIC_SPECS:
-        if spec.name == wanted:
-            return spec
-    raise KeyError(f'the graph has no topic {name!r}; see puma_force_ros.graph.TOPIC_SPECS.')
+    try:
+        return _BY_NAME[name]
+    except KeyError:
+        raise KeyError(
+            f'the graph has no topic {name!r}; see puma_force_ros.graph.TOPIC_SPECS.'
+        ) from None
 
 
 def node(name: str) -> NodeSpec:

@@ -1,0 +1,206 @@
+"""The launcher's monitor: an rclpy observer of the graph (progress, metrics, diagnostics).
+
+Subscribes to the topics carrying the signals it needs, found in `puma_force_ros.graph`,
+and decodes them with the decoders of `puma_force_ros.messages.decode`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+import contextlib
+import math
+import time
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from puma_force_ros import graph
+from puma_force_ros.errors import PumaForceError
+from puma_force_ros.messages import decode
+from puma_force_ros.messages.common import message_class, tick_index
+
+if TYPE_CHECKING:
+    from puma_force_ros.core.scenario import Scenario
+
+__all__ = ['RunMonitor', 'plant_counter']
+
+
+class RunMonitor:
+    """An in-process observer of the graph: progress and the signals of the metrics.
+
+    It owns one rclpy node on its own context. Instead of an executor it drains its
+    subscriptions with ``take_message`` every few milliseconds (what an executor does per
+    ready subscription, without building a wait set per message), which keeps the
+    launcher's CPU share small while the graph runs thousands of ticks per second.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The run (period, number of ticks, surface for the contact normal, metrics settings).
+    domain_id : int
+        The graph's ROS domain id.
+    """
+
+    #: The signals the metrics and the progress line need (`puma_force_ros.graph` names).
+    SIGNALS = ('f_e', 'f_d', 'x', 'x_d', 'v', 'force_error')
+
+    #: topic -> signal name, from the graph.
+    SIGNAL_TOPICS = {graph.carrier(name).ros_name: name for name in SIGNALS}
+
+    #: Signal topics published by other nodes than the plant.
+    NON_PLANT_TOPICS = tuple(t for t in SIGNAL_TOPICS if graph.topic(t).publisher != 'plant')
+
+    def __init__(self, scenario: Scenario, domain_id: int) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rclpy.signals import SignalHandlerOptions
+
+        self.scenario = scenario
+        self.period_s = scenario.control_period_s
+        self.n_ticks = scenario.ticks
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node('bringup_monitor', context=self.context,
+                                      start_parameter_services=False)
+        n = max(self.n_ticks, 1)
+        self.data = {name: np.full((n, 3), np.nan) for name in self.SIGNAL_TOPICS.values()}
+        self.seen = np.zeros((n, len(self.SIGNAL_TOPICS)), dtype=bool)
+        self._column = {name: i for i, name in enumerate(self.SIGNAL_TOPICS.values())}
+        self.sim_time_s = 0.0
+        self.last_force_error_n = math.nan
+        self.first_clock_wall: float | None = None
+        self.first_clock_sim = 0.0
+        self.last_clock_wall: float | None = None
+        self.messages = 0
+        self.last_message_wall = time.monotonic()
+        self.diagnostics: dict[str, dict[str, str]] = {}
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
+
+        types = {t: message_class(graph.topic(t).type_name) for t in self.SIGNAL_TOPICS}
+        # Deep reliable queues: the monitor drains in batches and must not lose ticks.
+        deep = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+        noop = lambda msg: None  # noqa: E731 - drained by take_message, never called
+        self._subs = [
+            (topic, self.node.create_subscription(types[topic], topic, noop, deep))
+            for topic in self.SIGNAL_TOPICS
+        ]
+        # /clock and /joint_states reliable as well: the plant counts reliable subscribers of
+        # its three topics before tick 0 (its wait_for_subscribers), so the monitor sees tick 0.
+        self._clock_sub = self.node.create_subscription(Clock, '/clock', noop, deep)
+        self._joint_sub = self.node.create_subscription(JointState, '/joint_states', noop,
+                                                        deep, raw=True)
+        self._diag_sub = self.node.create_subscription(DiagnosticArray, '/diagnostics', noop,
+                                                       QoSProfile(depth=100))
+
+    @staticmethod
+    def _take(sub: Any) -> Any:
+        with sub.handle:
+            got = sub.handle.take_message(sub.msg_type, sub.raw)
+        return None if got is None else got[0]
+
+    def _tick(self, stamp_ns: int) -> int | None:
+        try:
+            k = tick_index(stamp_ns, self.period_s)
+        except Exception:  # noqa: BLE001 - off-grid stamps are simply not ticks
+            return None
+        return k if 0 <= k < self.n_ticks else None
+
+    def poll(self) -> int:
+        """Take every queued message; return how many were taken."""
+        count = 0
+        while (msg := self._take(self._clock_sub)) is not None:
+            count += 1
+            now = time.monotonic()
+            self.sim_time_s = decode.clock_ns(msg) * 1e-9
+            if self.first_clock_wall is None:
+                self.first_clock_wall, self.first_clock_sim = now, self.sim_time_s
+            self.last_clock_wall = now
+        for topic, sub in self._subs:
+            name = self.SIGNAL_TOPICS[topic]
+            col = self._column[name]
+            while (msg := self._take(sub)) is not None:
+                count += 1
+                try:
+                    k = self._tick(decode.stamp_ns(msg))
+                    value = decode.decode_signals(topic, msg)[name]
+                except (PumaForceError, IndexError, ValueError):
+                    continue
+                if name == 'force_error':
+                    self.last_force_error_n = float(np.linalg.norm(value))
+                if k is not None:
+                    self.data[name][k] = value
+                    self.seen[k, col] = True
+        while self._take(self._joint_sub) is not None:
+            count += 1  # only taken so that its queue stays short
+        while (msg := self._take(self._diag_sub)) is not None:
+            count += 1
+            for status in msg.status:
+                self.diagnostics[status.name] = {kv.key: kv.value for kv in status.values}
+        if count:
+            self.messages += count
+            self.last_message_wall = time.monotonic()
+        return count
+
+    def unmatched_topics(self) -> list[str]:
+        """The non-plant signal topics whose publisher the monitor is not matched with yet."""
+        return [topic for topic, sub in self._subs
+                if topic in self.NON_PLANT_TOPICS and sub.get_publisher_count() < 1]
+
+    def real_time_factor(self) -> float:
+        """Simulated over wall time since the first /clock (nan before two samples)."""
+        if self.first_clock_wall is None or self.last_clock_wall is None:
+            return math.nan
+        wall = self.last_clock_wall - self.first_clock_wall
+        return (self.sim_time_s - self.first_clock_sim) / wall if wall > 0 else math.nan
+
+    def complete_ticks(self) -> np.ndarray:
+        """Indices of the ticks for which every signal arrived."""
+        return np.flatnonzero(self.seen.all(axis=1))
+
+    def metrics(self) -> dict[str, Any] | None:
+        """The run's metrics over the complete ticks (None when there are fewer than two)."""
+        from puma_force_ros.core.metrics import metrics_from_signals
+
+        ticks = self.complete_ticks()
+        if ticks.size < 2:
+            return None
+        surface = self.scenario.environment.surface
+        signals = {name: self.data[name][ticks] for name in ('f_e', 'f_d', 'x', 'x_d', 'v')}
+        signals['normal'] = np.array([surface.penetration(x)[1] for x in signals['x']])
+        sc = self.scenario
+        m = metrics_from_signals(ticks * self.period_s, signals, sc.event_times(),
+                                 sc.metrics.force_band_n, sc.metrics.settle_window_s,
+                                 sc.metrics.free_axis)
+        m['scenario'] = sc.name
+        m['controller'] = sc.controller.kind
+        m['saturations'] = plant_counter(self.diagnostics, ('saturations', 'torque_saturations'))
+        m['ticks_observed'] = int(ticks.size)
+        m['ticks_expected'] = int(self.n_ticks)
+        return m
+
+    def close(self) -> None:
+        """Destroy the node and shut its context down."""
+        import rclpy
+
+        with contextlib.suppress(Exception):
+            self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def plant_counter(diagnostics: Mapping[str, Mapping[str, str]],
+                   keys: Sequence[str]) -> int | float:
+    """A counter from the plant's last /diagnostics status (nan when it never reported)."""
+    for name, values in diagnostics.items():
+        if 'plant' not in name:
+            continue
+        for key in keys:
+            if key in values:
+                try:
+                    return int(float(values[key]))
+                except ValueError:
+                    pass
+    return math.nan

@@ -1,0 +1,254 @@
+"""The run plan: the command line and the parameter files into one frozen `RunPlan`.
+
+`make_plan` resolves the scenario, validates every parameter against the schema exactly as
+the nodes will see it, picks the recording path and writes the generated overrides file;
+nothing after it changes the plan.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+import datetime
+import json
+from pathlib import Path
+import sys
+import tempfile
+from typing import TYPE_CHECKING, Any
+
+import yaml
+
+from puma_force_ros import graph
+from puma_force_ros.errors import ConfigurationError
+from puma_force_ros.parameters import (
+    NODE_NAMES,
+    SCHEMA,
+    SHARED,
+    load_parameter_files,
+    node_specs,
+    scenario_files,
+    validate_node_parameters,
+)
+
+if TYPE_CHECKING:
+    from puma_force_ros.core.scenario import Scenario
+
+__all__ = ['RESTARTABLE', 'START_ORDER', 'RunPlan', 'build_overrides', 'make_plan']
+
+#: Nodes ``--restart`` may name.
+RESTARTABLE: tuple[str, ...] = tuple(n.name for n in graph.NODES if n.restartable)
+
+#: Start order: the recorder first so it sees the first tick, the plant (which drives the
+#: ticks) last.
+START_ORDER: tuple[str, ...] = graph.start_order()
+
+
+@dataclass(frozen=True)
+class RunPlan:
+    """Everything a run is started from.
+
+    Attributes
+    ----------
+    files : list of Path
+        The parameter files, in load order (the overrides file comes after them).
+    nodes : list of str
+        The nodes to start, in start order.
+    restartable : set of str
+        The nodes to restart when they die.
+    parameters : dict
+        {node: validated parameters} of every node.
+    scenario_name, kind, mode : str
+        Scenario, control law and plant clock mode.
+    mcap_path : Path or None
+        The recording (None with ``--no-record``).
+    overrides_path : Path
+        The generated overrides file.
+    metadata : dict
+        What the summary states about the run.
+    scenario : Scenario
+        The core scenario the parameters build.
+    """
+
+    files: list[Path]
+    nodes: list[str]
+    restartable: set[str]
+    parameters: dict[str, dict[str, Any]]
+    scenario_name: str
+    kind: str
+    mode: str
+    mcap_path: Path | None
+    overrides_path: Path
+    metadata: dict[str, Any]
+    scenario: Scenario
+    _tmp: tempfile.TemporaryDirectory[str] | None
+
+
+def _parse_param(text: str) -> tuple[str | None, str, Any]:
+    """``[node:]name=value`` -> (node or None, name, YAML-parsed value)."""
+    if '=' not in text:
+        raise ConfigurationError(f'--param {text!r} must look like [node:]name=value.')
+    key, raw = text.split('=', 1)
+    node, _, name = key.rpartition(':')
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ''
+    except yaml.YAMLError as exc:
+        raise ConfigurationError(f'--param {text!r}: {raw!r} is not a YAML value.') from exc
+    node = node.strip() or None
+    if node is not None and node not in NODE_NAMES:
+        raise ConfigurationError(
+            f'--param {text!r} names unknown node {node!r}; known nodes: {list(NODE_NAMES)}.'
+        )
+    return node, name.strip(), value
+
+
+def build_overrides(
+    base: Mapping[str, Mapping[str, Any]],
+    *,
+    controller: str | None,
+    mode: str | None,
+    duration_s: float | None,
+    params: Sequence[str],
+    nodes: Sequence[str],
+) -> dict[str, dict[str, Any]]:
+    """The command-line choices as {node: {parameter: value}}, validated against the schema.
+
+    ``base`` is every node's validated parameters from the scenario files; the result holds
+    only what the command line changes (shared parameters repeated under each node, so that a
+    node-specific entry of an earlier file cannot shadow them).
+    """
+    chosen: dict[str, dict[str, Any]] = {n: {} for n in NODE_NAMES}
+    shared_names = {s.name for s in SCHEMA[SHARED]}
+    if duration_s is not None:
+        for n in NODE_NAMES:
+            chosen[n]['duration_s'] = float(duration_s)
+    if controller is not None:
+        chosen['controller']['kind'] = controller
+    if mode is not None:
+        chosen['plant']['mode'] = mode
+    for text in params:
+        node, name, value = _parse_param(text)
+        if node is None:
+            if name in shared_names:
+                targets = list(NODE_NAMES)
+            else:
+                targets = [n for n in NODE_NAMES
+                           if name in {s.name for s in node_specs(n)}]
+                if not targets:
+                    raise ConfigurationError(
+                        f'--param {text!r}: no node has a parameter {name!r}.'
+                    )
+        else:
+            targets = [node]
+        for n in targets:
+            chosen[n][name] = value
+    # Validate the merged result exactly as the nodes will see it.
+    for n in NODE_NAMES:
+        if chosen[n]:
+            validate_node_parameters(n, {**base[n], **chosen[n]})
+    return {n: chosen[n] for n in nodes}
+
+
+def _validated(base: Mapping[str, Mapping[str, Any]],
+               overrides: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
+    return {n: validate_node_parameters(n, {**base[n], **overrides.get(n, {})})
+            for n in NODE_NAMES}
+
+
+def _overrides_yaml(overrides: Mapping[str, Mapping[str, Any]]) -> str:
+    doc = {n: {'ros__parameters': dict(v)} for n, v in overrides.items()}
+    header = ('# Generated by puma_force_ros.bringup: the command-line choices of this run,\n'
+              '# loaded after config/defaults.yaml and the scenario file.\n')
+    return header + yaml.safe_dump(doc, sort_keys=False, default_flow_style=False, width=1000)
+
+
+def make_plan(args: argparse.Namespace) -> RunPlan:
+    """The `RunPlan` of parsed ``bringup`` arguments; writes the overrides file.
+
+    Raises
+    ------
+    ConfigurationError
+        If the scenario, a parameter or an option is not valid, or a file cannot be written.
+    """
+    a = args
+    files = [Path(f).resolve() for f in scenario_files(a.scenario)]
+    base = load_parameter_files(files)
+    nodes = [n for n in START_ORDER
+             if graph.node(n).launched and not (a.no_record and n == 'recorder')]
+    restartable = {n.strip() for n in a.restart.split(',') if n.strip()}
+    bad = restartable - set(RESTARTABLE)
+    if bad:
+        raise ConfigurationError(
+            f'--restart accepts only {list(RESTARTABLE)}, got {sorted(bad)}.'
+        )
+    if a.max_restarts < 0:
+        raise ConfigurationError(f'--max-restarts must be >= 0, got {a.max_restarts}.')
+    overrides = build_overrides(base, controller=a.controller, mode=a.mode,
+                                duration_s=a.duration, params=a.param, nodes=NODE_NAMES)
+    parameters = _validated(base, overrides)
+    scenario_name = str(parameters['plant']['scenario_name'])
+    if Path(a.scenario).suffix not in ('.yaml', '.yml'):
+        scenario_name = a.scenario
+    kind = str(parameters['controller']['kind'])
+    mode = str(parameters['plant']['mode'])
+    stamp = datetime.datetime.now().strftime('%Y%m%d-%H%M%S')
+    stem = f'{stamp}_{scenario_name}_{kind}'
+    _tmp: tempfile.TemporaryDirectory[str] | None = None
+    if a.no_record:
+        mcap_path: Path | None = None
+        _tmp = tempfile.TemporaryDirectory(prefix='puma_bringup_')
+        run_dir = Path(_tmp.name)
+    elif a.record is not None:
+        mcap_path = a.record.resolve()
+        run_dir = mcap_path.parent
+        stem = mcap_path.stem
+    else:
+        run_dir = a.run_dir.resolve()
+        mcap_path = run_dir / f'{stem}.mcap'
+    if mcap_path is not None and mcap_path.exists():
+        raise ConfigurationError(
+            f'the recording {str(mcap_path)!r} already exists; give another --record '
+            'path or remove it.'
+        )
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigurationError(f'cannot create the run folder {str(run_dir)!r}: '
+                                 f'{exc.strerror}.') from exc
+    for n in NODE_NAMES:
+        if n != 'plant':
+            overrides[n]['use_sim_time'] = True
+    # Observers the plant waits for before tick 0 (nodes/plant_node.py), so that the
+    # recording and the metrics hold the whole run.
+    overrides['plant']['wait_for_subscribers'] = (
+        int('recorder' in nodes) + int(not a.no_monitor) + a.wait_for_subscribers)
+    if mcap_path is not None:
+        overrides['recorder']['output_path'] = str(mcap_path)
+        parameters['recorder']['output_path'] = str(mcap_path)
+    metadata = {
+        'scenario': scenario_name,
+        'controller': kind,
+        'mode': mode,
+        'started': datetime.datetime.now().isoformat(timespec='seconds'),
+        'command': ['python', '-m', 'puma_force_ros.bringup', *sys.argv[1:]],
+        'parameter_files': [str(f) for f in files],
+        'overrides_file': '',
+        'domain_id': a.domain_id,
+    }
+    # The recorder's contract (nodes/recorder_node.py): {node: {parameter: value}} of
+    # every node, written as the log's 'parameters' record so the run can be rebuilt.
+    run_parameters = {n: parameters[n] for n in NODE_NAMES}
+    overrides['recorder']['run_metadata_json'] = json.dumps(run_parameters,
+                                                            sort_keys=True)
+    overrides_path = run_dir / f'{stem}.overrides.yaml'
+    metadata['overrides_file'] = str(overrides_path)
+    try:
+        overrides_path.write_text(
+            _overrides_yaml({n: overrides[n] for n in nodes}))
+    except OSError as exc:
+        raise ConfigurationError(f'cannot write {str(overrides_path)!r}: '
+                                 f'{exc.strerror}.') from exc
+    from puma_force_ros.core.scenario import build_scenario
+
+    return RunPlan(files, nodes, restartable, parameters, scenario_name, kind, mode,
+                   mcap_path, overrides_path, metadata, build_scenario(parameters), _tmp)

@@ -1,0 +1,317 @@
+"""One run of the graph: the plan, the children, the monitor, signals and the report.
+
+`Launcher` composes the launch package: `puma_force_ros.launch.plan` (configuration),
+`puma_force_ros.launch.supervisor` (child processes), `puma_force_ros.launch.monitor` (the
+rclpy observer) and `puma_force_ros.launch.summary` (the report).
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+import os
+from pathlib import Path
+import signal
+import sys
+import threading
+import time
+
+from puma_force_ros import graph
+from puma_force_ros.launch.monitor import RunMonitor
+from puma_force_ros.launch.plan import RunPlan, make_plan
+from puma_force_ros.launch.summary import report_run
+from puma_force_ros.launch.supervisor import Child, LogSink, describe_status, stop_children
+
+__all__ = ['EXIT_NODE_FAILED', 'EXIT_OK', 'EXIT_USAGE', 'Launcher']
+
+EXIT_OK = 0
+EXIT_NODE_FAILED = 1
+EXIT_USAGE = 2
+
+
+class _StopRequestedError(Exception):
+    """Raised in the main loop once the launcher has received SIGINT or SIGTERM."""
+
+
+class Launcher:
+    """One run of the graph: children, monitor, signals and the final report."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.args = args
+        self.stop_signal: int | None = None
+        self.children: dict[str, Child] = {}
+        self.monitor: RunMonitor | None = None
+        self.failure: str | None = None
+        self.complete = False
+        self.final_lines: dict[str, str] = {}
+        self.extra_logs: list[Path] = []
+        self.plant_times: dict[str, float] = {}
+        self.tails: dict[str, list[str]] = {}
+        self.stalled: str | None = None
+        self.wall_start = time.time()
+        self.plant_report = ''
+        self._lock = threading.Lock()
+        colour = (not args.no_colour and sys.stdout.isatty()
+                  and os.environ.get('NO_COLOR') is None)
+        self.sink = LogSink(sys.stdout, colour=colour, quiet=args.quiet)
+
+    # ----------------------------------------------------------------- set-up
+
+    def configure(self) -> None:
+        """Resolve the scenario, validate every parameter, write the overrides file."""
+        self.plan = make_plan(self.args)
+        for name in RunPlan.__dataclass_fields__:
+            setattr(self, name, getattr(self.plan, name))
+
+    def _env(self) -> dict[str, str]:
+        env = dict(os.environ)
+        env['ROS_DOMAIN_ID'] = str(self.args.domain_id)
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = self.args.discovery_range
+        env['PYTHONUNBUFFERED'] = '1'
+        env.setdefault('RCUTILS_CONSOLE_OUTPUT_FORMAT', '[{severity}] [{time}] {message}')
+        env['RCUTILS_COLORIZED_OUTPUT'] = '0'
+        # Let the children import this very package, even from an uninstalled checkout.
+        root = str(Path(__file__).resolve().parent.parent.parent)
+        paths = [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p]
+        if root not in paths:
+            env['PYTHONPATH'] = os.pathsep.join([root, *paths])
+        return env
+
+    def _argv(self, node: str) -> list[str]:
+        module = self.args.node_module.format(
+            node=node, module=graph.node(node).module).split()
+        argv = [sys.executable, '-m', *module, '--ros-args']
+        for f in (*self.files, self.overrides_path):
+            argv += ['--params-file', str(f)]
+        return argv
+
+    def _on_line(self, name: str, line: str) -> None:
+        # Keep the last line of each node, and time the plant's run from its own words
+        # ('graph matched' at tick 0, 'scenario complete' at the end; nodes/plant_node.py).
+        now = time.monotonic()
+        with self._lock:
+            self.final_lines[name] = line
+            tail = self.tails.setdefault(name, [])
+            tail.append(line)
+            del tail[:-30]
+            if name == 'plant':
+                if 'graph matched' in line:
+                    self.plant_times['matched'] = now
+                    if self.args.quiet:  # else the plant's own line is shown
+                        self.sink.info('plant: graph matched, tick 0 is out')
+                elif 'lockstep stalled' in line and self.stalled is None:
+                    # The plant keeps waiting for ever; the launcher ends the run instead.
+                    self.stalled = line.split('lockstep stalled', 1)[1].lstrip(': ')
+                elif 'scenario complete' in line:
+                    self.plant_times['complete'] = now
+                    self.plant_report = line.split('scenario complete', 1)[1].lstrip(': ')
+
+    def _start(self, name: str, extra: Sequence[str] = ()) -> None:
+        child = self.children[name]
+        pid = child.start(extra)
+        self.sink.info(f'started {name} pid {pid}')
+
+    # ----------------------------------------------------------------- signals
+
+    def _on_signal(self, signum: int, frame: object) -> None:
+        # Only a flag: the main loop looks at it every few milliseconds, so a signal never
+        # interrupts a half-done Popen or message take.
+        if self.stop_signal is None:
+            self.stop_signal = signum
+
+    def _check_stop(self) -> None:
+        if self.stop_signal is not None:
+            raise _StopRequestedError()
+
+    # ----------------------------------------------------------------- main loop
+
+    def run(self) -> int:
+        a = self.args
+        self.sink.info(
+            f'scenario {self.scenario_name} ({self.scenario.duration_s:g} s, '
+            f'T_e = {1e3 * self.scenario.control_period_s:g} ms), controller {self.kind}, '
+            f'mode {self.mode}; ROS_DOMAIN_ID={a.domain_id}, '
+            f'ROS_AUTOMATIC_DISCOVERY_RANGE={a.discovery_range} '
+            f'(export both to join with the ros2 tools)')
+        self.sink.info(f'parameters: {" + ".join(str(f) for f in self.files)} + '
+                       f'{self.overrides_path}')
+        old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        self.t_start = time.monotonic()
+        exit_code = EXIT_OK
+        try:
+            try:
+                # The monitor joins the graph with the children's settings (rmw reads them
+                # from the environment when the participant is created).
+                os.environ['ROS_DOMAIN_ID'] = str(a.domain_id)
+                os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = a.discovery_range
+                if not a.no_monitor:
+                    self.monitor = RunMonitor(self.scenario, a.domain_id)
+                env = self._env()
+                for name in self.nodes:
+                    self.children[name] = Child(name, self._argv(name), env, self.sink,
+                                                on_line=self._on_line)
+                for name in self.nodes:
+                    if name == 'plant' and self.monitor is not None:
+                        # The plant waits for the monitor's subscriptions of its own topics
+                        # (wait_for_subscribers), but the other nodes publish as soon as
+                        # tick 0 reaches them: start the plant once the monitor is matched
+                        # with their publishers too, so the metrics hold every tick.
+                        if not self._wait_for_publishers():
+                            break
+                    self._check_stop()
+                    self._start(name)
+                exit_code = (self._watch() if self.failure is None else EXIT_NODE_FAILED)
+            except _StopRequestedError:
+                exit_code = 128 + (self.stop_signal or signal.SIGINT)
+                self.sink.clear_status()
+                name = signal.Signals(self.stop_signal or signal.SIGINT).name
+                self.sink.info(f'{name} received: stopping the nodes')
+            # Further signals during the stop sequence only hurry it along.
+            for s in old:
+                signal.signal(s, signal.SIG_IGN)
+            self._shutdown()
+        finally:
+            for s, handler in old.items():
+                signal.signal(s, handler)
+        self._report(exit_code)
+        if self.monitor is not None:
+            self.monitor.close()
+        if self._tmp is not None:
+            self._tmp.cleanup()
+        return exit_code if self.failure is None else EXIT_NODE_FAILED
+
+    def _wait_for_publishers(self) -> bool:
+        """Wait until the monitor is matched with every non-plant signal publisher."""
+        assert self.monitor is not None
+        deadline = time.monotonic() + self.args.startup_timeout
+        while True:
+            self._check_stop()
+            if self._check_children():
+                return False
+            missing = self.monitor.unmatched_topics()
+            if not missing:
+                return True
+            if time.monotonic() > deadline:
+                self.failure = (f'the monitor found no publisher of {missing} within '
+                                f'{self.args.startup_timeout:g} s; is the graph discovering '
+                                '(domain id, discovery range)?')
+                self.sink.info(f'error: {self.failure}')
+                return False
+            time.sleep(0.02)
+
+    def _watch(self) -> int:
+        a = self.args
+        last_status = 0.0
+        last_plain = time.monotonic()
+        while True:
+            self._check_stop()
+            if self.monitor is not None:
+                self.monitor.poll()
+            now = time.monotonic()
+            if self._check_children():
+                return EXIT_OK if self.failure is None else EXIT_NODE_FAILED
+            if self.monitor is not None:
+                if (self.monitor.first_clock_wall is None
+                        and now - self.t_start > a.startup_timeout):
+                    self.failure = (f'no tick on /clock within {a.startup_timeout:g} s of the '
+                                    'start; is the graph discovering (domain id, discovery '
+                                    'range)?')
+                    self.sink.info(f'error: {self.failure}')
+                    return EXIT_NODE_FAILED
+                if not a.quiet and now - last_status > 0.2:
+                    last_status = now
+                    text = self._progress_text()
+                    if sys.stdout.isatty():
+                        self.sink.status(text)
+                    elif now - last_plain > 2.0:
+                        last_plain = now
+                        self.sink.info(text)
+            time.sleep(0.005)
+
+    def _progress_text(self) -> str:
+        m = self.monitor
+        assert m is not None
+        total = self.scenario.duration_s
+        rtf = m.real_time_factor()
+        err = m.last_force_error_n
+        return (f't = {m.sim_time_s:7.3f} / {total:g} s  ({100 * m.sim_time_s / total:5.1f} %)  '
+                f'RTF {rtf:6.2f}x  |F_d - F_e| = {err:.3f} N')
+
+    def _check_children(self) -> bool:
+        """React to exited children; True when the run is over (complete or failed)."""
+        if self.stalled is not None and self.failure is None:
+            self.failure = f'lockstep stalled: {self.stalled}'
+            self.sink.clear_status()
+            self.sink.info(f'error: {self.failure}; stopping the nodes')
+            return True
+        for name, child in self.children.items():
+            code = child.poll()
+            if code is None:
+                continue
+            if name == 'plant' and code == 0:
+                self.complete = True
+                self.sink.clear_status()
+                self.sink.info('plant exited with status 0: scenario complete')
+                return True
+            if name in self.restartable and child.restarts < self.args.max_restarts:
+                child.join_output(1.0)
+                child.restarts += 1
+                self.sink.clear_status()
+                self.sink.info(f'{name} (pid {child.pid}) exited with {describe_status(code)}; '
+                               f'restart {child.restarts} of {self.args.max_restarts}')
+                extra: list[str] = []
+                if name == 'recorder' and self.mcap_path is not None:
+                    # A restarted recorder must not overwrite the first part of the log.
+                    path = self.mcap_path.with_name(
+                        f'{self.mcap_path.stem}.part{child.restarts + 1}.mcap')
+                    extra = ['-p', f'output_path:={path}']
+                    self.extra_logs.append(path)
+                self._start(name, extra)
+                continue
+            child.join_output(1.0)
+            self.failure = (f'node {name!r} (pid {child.pid}) exited unexpectedly with '
+                            f'{describe_status(code)}')
+            self.sink.clear_status()
+            self.sink.info(f'error: {self.failure}; stopping the other nodes')
+            if self.args.quiet:  # its last words were not shown: show them now
+                with self._lock:
+                    tail = list(self.tails.get(name, []))
+                for line in tail:
+                    self.sink.info(line, name=name)
+            return True
+        return False
+
+    def _drain(self, quiet_s: float = 0.3, max_s: float = 3.0) -> None:
+        """Let the monitor take the last messages in flight."""
+        if self.monitor is None:
+            return
+        deadline = time.monotonic() + max_s
+        while time.monotonic() < deadline:
+            self.monitor.poll()
+            if time.monotonic() - self.monitor.last_message_wall > quiet_s:
+                break
+            time.sleep(0.01)
+
+    def _shutdown(self) -> None:
+        self.t_end = time.monotonic()
+        self._drain()
+        a = self.args
+        log = self.sink.info
+        others = [c for n, c in self.children.items() if n != 'recorder']
+        self.outcomes = stop_children(others, grace_s=a.grace, log=log)
+        recorder = self.children.get('recorder')
+        if recorder is not None and recorder.running():
+            # The recorder goes last, with time to write the chunk index and summary.
+            time.sleep(0.2)
+            self.outcomes.update(stop_children([recorder], grace_s=max(a.grace, 10.0),
+                                               log=log))
+        for name, child in self.children.items():
+            child.join_output(1.0)
+            if name not in self.outcomes:
+                self.outcomes[name] = f'exited with {describe_status(child.poll())}'
+        self._drain(quiet_s=0.05, max_s=0.5)
+
+    # ----------------------------------------------------------------- report
+
+    def _report(self, exit_code: int) -> None:
+        report_run(self, exit_code)
