@@ -61,6 +61,8 @@ plant:
     command_timeout_ticks: 20
     # Start: subscribers each of /clock, /joint_states and /contact/wrench must have beyond the graph's own (e.g. 1 for a recorder).
     wait_for_subscribers: 0
+    # Start: subscribers /plant/status must have (bringup sets 1: the launcher follows the run by it).
+    wait_for_status_subscribers: 0
     # Joint damping of the safe holding torque g(q) - d qd used when commands stop [N m s/rad].
     brake_damping_n_m_s: 20.0
     # Lockstep: wall time to wait for a command before reporting the controller stalled [s].

@@ -19,7 +19,9 @@ their output is printed line by line behind the node name.
 
 An in-process monitor node follows /clock and the controller's signals to show progress (sim
 time, real-time factor, |F_d - F_e|) and collects F_e, F_d, X, X_d and v per tick to print the
-metrics table at the end. The run ends when the plant exits with status 0 (scenario complete);
+metrics table at the end. It also follows the plant's status topic (/plant/status: graph
+matched, lockstep stalled, scenario complete with the plant's own timing), even with
+``--no-monitor``. The run ends when the plant exits with status 0 (scenario complete);
 the other nodes are then stopped (SIGINT, SIGTERM after a grace period, SIGKILL), the recorder
 last so that it closes its file. Ctrl-C or SIGTERM to the launcher stops everything the same
 way. If a node dies unexpectedly the launcher names it, stops the others and exits with
@@ -108,7 +110,8 @@ def _parser() -> argparse.ArgumentParser:
                    help='further subscribers (e.g. a ros2 topic echo) of /clock, '
                         '/joint_states and /contact/wrench the plant waits for before tick 0')
     p.add_argument('--no-monitor', action='store_true',
-                   help='do not join the graph (no progress, no metrics table)')
+                   help="do not follow the signals (no progress, no metrics table); only the "
+                        "plant's status topic is followed")
     p.add_argument('--summary-json', type=Path, default=None, metavar='FILE',
                    help='also write the metrics, timings and node outcomes as JSON')
     p.add_argument('--quiet', action='store_true',

@@ -213,6 +213,9 @@ TOPIC_SPECS: tuple[TopicSpec, ...] = (
       for s in CONTROLLER_SIGNAL_SPECS),
     TopicSpec('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', '*', False,
               'diagnostics'),
+    # The plant's run state (matched, stalled, complete, diverged), one message per change;
+    # 'loop' QoS so that a subscriber that joins late still gets every state.
+    TopicSpec('plant/status', 'diagnostic_msgs/msg/DiagnosticStatus', 'plant', False, 'loop'),
 )
 
 

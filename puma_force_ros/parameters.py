@@ -199,6 +199,9 @@ _PLANT_SPECS = (
     _p('wait_for_subscribers', 0,
        'Start: subscribers each of /clock, /joint_states and /contact/wrench must have beyond '
        "the graph's own (e.g. 1 for a recorder).", low=0, high=1000),
+    _p('wait_for_status_subscribers', 0,
+       'Start: subscribers /plant/status must have (bringup sets 1: the launcher follows the '
+       'run by it).', low=0, high=1000),
     _p('brake_damping_n_m_s', 20.0,
        'Joint damping of the safe holding torque g(q) - d qd used when commands stop '
        '[N m s/rad].', low=0.0, high=1e4),

@@ -1,7 +1,9 @@
 """The launcher's monitor: an rclpy observer of the graph (progress, metrics, diagnostics).
 
 Subscribes to the topics carrying the signals it needs, found in `puma_force_ros.graph`,
-and decodes them with the decoders of `puma_force_ros.messages.decode`.
+and decodes them with the decoders of `puma_force_ros.messages.decode`. It also follows the
+plant's status topic (graph topic 'plant/status': matched, stalled, complete, diverged),
+which is all it subscribes to when built with ``signals=False`` (``bringup --no-monitor``).
 """
 
 from __future__ import annotations
@@ -39,6 +41,14 @@ class RunMonitor:
         The run (period, number of ticks, surface for the contact normal, metrics settings).
     domain_id : int
         The graph's ROS domain id.
+    signals : bool
+        Subscribe to the signals, /clock and /diagnostics too (else only the plant's status).
+
+    Attributes
+    ----------
+    plant_events : list of (state, sentence, values, wall time [s])
+        The plant's status messages not yet handled, with the ``time.monotonic()`` at which
+        they were taken; the launcher empties the list.
     """
 
     #: The signals the metrics and the progress line need (`puma_force_ros.graph` names).
@@ -50,10 +60,10 @@ class RunMonitor:
     #: Signal topics published by other nodes than the plant.
     NON_PLANT_TOPICS = tuple(t for t in SIGNAL_TOPICS if graph.topic(t).publisher != 'plant')
 
-    def __init__(self, scenario: Scenario, domain_id: int) -> None:
+    def __init__(self, scenario: Scenario, domain_id: int, signals: bool = True) -> None:
         import rclpy
         from rclpy.context import Context
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from rclpy.signals import SignalHandlerOptions
 
         self.scenario = scenario
@@ -76,7 +86,8 @@ class RunMonitor:
         self.messages = 0
         self.last_message_wall = time.monotonic()
         self.diagnostics: dict[str, dict[str, str]] = {}
-        from diagnostic_msgs.msg import DiagnosticArray
+        self.plant_events: list[tuple[str, str, dict[str, str], float]] = []
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import JointState
 
@@ -84,10 +95,20 @@ class RunMonitor:
         # Deep reliable queues: the monitor drains in batches and must not lose ticks.
         deep = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
         noop = lambda msg: None  # noqa: E731 - drained by take_message, never called
+        # Transient local: the plant does not wait for this subscription, so it gets the
+        # states published before it matched.
+        latched = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        status = graph.topic('plant/status').ros_name
+        self._status_sub = self.node.create_subscription(DiagnosticStatus, status, noop,
+                                                         latched)
         self._subs = [
             (topic, self.node.create_subscription(types[topic], topic, noop, deep))
-            for topic in self.SIGNAL_TOPICS
+            for topic in (self.SIGNAL_TOPICS if signals else ())
         ]
+        self._clock_sub = self._joint_sub = self._diag_sub = None
+        if not signals:
+            return
         # /clock and /joint_states reliable as well: the plant counts reliable subscribers of
         # its three topics before tick 0 (its wait_for_subscribers), so the monitor sees tick 0.
         self._clock_sub = self.node.create_subscription(Clock, '/clock', noop, deep)
@@ -98,6 +119,8 @@ class RunMonitor:
 
     @staticmethod
     def _take(sub: Any) -> Any:
+        if sub is None:
+            return None
         with sub.handle:
             got = sub.handle.take_message(sub.msg_type, sub.raw)
         return None if got is None else got[0]
@@ -140,6 +163,13 @@ class RunMonitor:
             count += 1
             for status in msg.status:
                 self.diagnostics[status.name] = {kv.key: kv.value for kv in status.values}
+        while (msg := self._take(self._status_sub)) is not None:
+            count += 1
+            try:
+                state, text, values = decode.status_fields(msg)
+            except PumaForceError:
+                continue
+            self.plant_events.append((state, text, values, time.monotonic()))
         if count:
             self.messages += count
             self.last_message_wall = time.monotonic()

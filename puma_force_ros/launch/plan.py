@@ -222,6 +222,8 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
     # recording and the metrics hold the whole run.
     overrides['plant']['wait_for_subscribers'] = (
         int('recorder' in nodes) + int(not a.no_monitor) + a.wait_for_subscribers)
+    # The launcher's observer of /plant/status (launch/monitor.py), monitor or not.
+    overrides['plant']['wait_for_status_subscribers'] = 1
     if mcap_path is not None:
         overrides['recorder']['output_path'] = str(mcap_path)
         parameters['recorder']['output_path'] = str(mcap_path)

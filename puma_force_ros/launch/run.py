@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
+import contextlib
 import os
 from pathlib import Path
 import signal
@@ -40,7 +41,11 @@ class Launcher:
         self.args = args
         self.stop_signal: int | None = None
         self.children: dict[str, Child] = {}
+        # The observer follows the plant's status; with signals (not --no-monitor) it is
+        # also the monitor of progress and metrics.
+        self.observer: RunMonitor | None = None
         self.monitor: RunMonitor | None = None
+        self.plant_run_wall_s: float | None = None
         self.failure: str | None = None
         self.complete = False
         self.final_lines: dict[str, str] = {}
@@ -86,25 +91,34 @@ class Launcher:
         return argv
 
     def _on_line(self, name: str, line: str) -> None:
-        # Keep the last line of each node, and time the plant's run from its own words
-        # ('graph matched' at tick 0, 'scenario complete' at the end; nodes/plant_node.py).
-        now = time.monotonic()
+        # Keep the last lines of each node (shown when it dies under --quiet).
         with self._lock:
             self.final_lines[name] = line
             tail = self.tails.setdefault(name, [])
             tail.append(line)
             del tail[:-30]
-            if name == 'plant':
-                if 'graph matched' in line:
-                    self.plant_times['matched'] = now
-                    if self.args.quiet:  # else the plant's own line is shown
-                        self.sink.info('plant: graph matched, tick 0 is out')
-                elif 'lockstep stalled' in line and self.stalled is None:
-                    # The plant keeps waiting for ever; the launcher ends the run instead.
-                    self.stalled = line.split('lockstep stalled', 1)[1].lstrip(': ')
-                elif 'scenario complete' in line:
-                    self.plant_times['complete'] = now
-                    self.plant_report = line.split('scenario complete', 1)[1].lstrip(': ')
+
+    def _poll(self) -> None:
+        """Take what the observer has received; act on the plant's status messages."""
+        if self.observer is None:
+            return
+        self.observer.poll()
+        events, self.observer.plant_events = self.observer.plant_events, []
+        for state, text, values, taken in events:
+            # The sentence the plant logs, less its leading state words.
+            detail = text.split(':', 1)[1].strip() if ':' in text else text
+            if state == 'matched':
+                self.plant_times.setdefault('matched', taken)
+                if self.args.quiet:  # else the plant's own line is shown
+                    self.sink.info('plant: graph matched, tick 0 is out')
+            elif state == 'stalled' and self.stalled is None:
+                # The plant keeps waiting for ever; the launcher ends the run instead.
+                self.stalled = detail
+            elif state == 'complete':
+                self.plant_times['complete'] = taken
+                self.plant_report = detail
+                with contextlib.suppress(KeyError, ValueError):
+                    self.plant_run_wall_s = float(values['run_wall_s'])
 
     def _start(self, name: str, extra: Sequence[str] = ()) -> None:
         child = self.children[name]
@@ -146,6 +160,8 @@ class Launcher:
                 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = a.discovery_range
                 if not a.no_monitor:
                     self.monitor = RunMonitor(self.scenario, a.domain_id)
+                self.observer = self.monitor or RunMonitor(self.scenario, a.domain_id,
+                                                           signals=False)
                 env = self._env()
                 for name in self.nodes:
                     self.children[name] = Child(name, self._argv(name), env, self.sink,
@@ -174,8 +190,8 @@ class Launcher:
             for s, handler in old.items():
                 signal.signal(s, handler)
         self._report(exit_code)
-        if self.monitor is not None:
-            self.monitor.close()
+        if self.observer is not None:
+            self.observer.close()
         if self._tmp is not None:
             self._tmp.cleanup()
         return exit_code if self.failure is None else EXIT_NODE_FAILED
@@ -205,8 +221,7 @@ class Launcher:
         last_plain = time.monotonic()
         while True:
             self._check_stop()
-            if self.monitor is not None:
-                self.monitor.poll()
+            self._poll()
             now = time.monotonic()
             if self._check_children():
                 return EXIT_OK if self.failure is None else EXIT_NODE_FAILED
@@ -283,12 +298,12 @@ class Launcher:
 
     def _drain(self, quiet_s: float = 0.3, max_s: float = 3.0) -> None:
         """Let the monitor take the last messages in flight."""
-        if self.monitor is None:
+        if self.observer is None:
             return
         deadline = time.monotonic() + max_s
         while time.monotonic() < deadline:
-            self.monitor.poll()
-            if time.monotonic() - self.monitor.last_message_wall > quiet_s:
+            self._poll()
+            if time.monotonic() - self.observer.last_message_wall > quiet_s:
                 break
             time.sleep(0.01)
 

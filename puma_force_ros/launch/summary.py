@@ -54,7 +54,11 @@ def report_run(run: Any, exit_code: int) -> None:
     if 'matched' in run.plant_times:
         summary['startup_s'] = run.plant_times['matched'] - run.t_start
     if {'matched', 'complete'} <= set(run.plant_times):
-        run_s = run.plant_times['complete'] - run.plant_times['matched']
+        # The plant's own wall time from tick 0 to its last tick (its 'complete' status),
+        # else the launcher's from the two status messages.
+        run_s = run.plant_run_wall_s
+        if run_s is None:
+            run_s = run.plant_times['complete'] - run.plant_times['matched']
         ticks = run.scenario.ticks
         summary['plant_run_wall_s'] = run_s
         summary['ticks_per_s'] = ticks / run_s if run_s > 0 else math.nan

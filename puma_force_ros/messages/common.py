@@ -22,6 +22,7 @@ __all__ = [
     'JOINT_NAMES',
     'MAX_ABS',
     'NS_PER_S',
+    'PLANT_STATES',
     'REFERENCE_JOINT',
     'REJECTION_REASONS',
     'TOPICS',
@@ -59,6 +60,11 @@ REJECTION_REASONS: tuple[str, ...] = (
 )
 
 NS_PER_S = 1_000_000_000
+
+#: States the plant announces on its status topic (graph topic 'plant/status'): the graph
+#: is matched and tick 0 is out; no command came within lockstep_timeout_s (repeated while it
+#: lasts); every tick is done; the integration diverged (the plant then exits with status 1).
+PLANT_STATES: tuple[str, ...] = ('matched', 'stalled', 'complete', 'diverged')
 
 #: Largest magnitude any input component may have: beyond it a value is a fault, not a
 #: measurement, and would overflow the control law's state (SI units: rad, N, m, N m).

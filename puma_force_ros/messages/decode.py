@@ -25,6 +25,7 @@ from puma_force_ros.messages.common import (
     JOINT_NAMES,
     MAX_ABS,
     NS_PER_S,
+    PLANT_STATES,
     REFERENCE_JOINT,
     tick_index,
 )
@@ -38,6 +39,7 @@ __all__ = [
     'reference_arrays',
     'reference_sample',
     'stamp_ns',
+    'status_fields',
     'stamp_to_ns',
     'vector3_array',
     'wrench_force',
@@ -187,6 +189,23 @@ def reference_sample(traj: Any, wrench: Any, period_s: float | None = None) -> R
 def command_array(msg: Any) -> np.ndarray:
     """tau (3,) [N m] of a command, validated (an empty layout is accepted)."""
     return finite_vector3(msg.data, 'joint torque command')
+
+
+def status_fields(msg: Any) -> tuple[str, str, dict[str, str]]:
+    """(state, sentence, {key: value}) of a plant status message; validated.
+
+    Raises
+    ------
+    MessageRejectedError
+        'wrong_names' when the state is not one of `PLANT_STATES`.
+    """
+    state = str(msg.message)
+    if state not in PLANT_STATES:
+        raise MessageRejectedError(
+            'wrong_names', f'plant status {state!r} is not one of {list(PLANT_STATES)}.'
+        )
+    values = {str(kv.key): str(kv.value) for kv in msg.values}
+    return state, values.pop('text', ''), values
 
 
 #: Message type -> decoder returning the values of the topic's signals, in its order.

@@ -51,6 +51,7 @@ __all__ = [
     'joint_state_msg',
     'ns_to_stamp',
     'reference_msgs',
+    'status_msg',
     'tick_messages',
     'vector3_msg',
     'wrench_msg',
@@ -200,6 +201,19 @@ def diagnostic_array_msg(
         values=[KeyValue(key=str(k), value=_text(v)) for k, v in values.items()],
     )
     return DiagnosticArray(header=Header(stamp=ns_to_stamp(ns)), status=[status])
+
+
+def status_msg(state: str, text: str, values: Mapping[str, object] | None = None,
+               node_name: str = 'plant') -> DiagnosticStatus:
+    """A plant status (graph topic 'plant/status'): ``state`` of `PLANT_STATES` as the
+    message, ``text`` (the sentence the node logs) and ``values`` as key/values."""
+    level = DiagnosticStatus.OK if state in ('matched', 'complete') else DiagnosticStatus.ERROR
+    pairs = {'text': text, **(values or {})}
+    return DiagnosticStatus(
+        level=level, name=f'{node_name}: status', message=state,
+        hardware_id='puma_force_ros',
+        values=[KeyValue(key=str(k), value=_text(v)) for k, v in pairs.items()],
+    )
 
 
 def _text(value: object) -> str:

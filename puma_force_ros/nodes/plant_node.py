@@ -5,7 +5,10 @@ Topics
 Publishes ``/clock`` (rosgraph_msgs/Clock, t_k), ``/joint_states`` (sensor_msgs/JointState:
 q [rad], qd [rad/s], effort = torque applied over (t_k-1, t_k] [N m], zeros at k = 0) and
 ``/contact/wrench`` (WrenchStamped, true F_e [N]) once per tick, all stamped t_k = k T_e,
-reliable keep-last 1000; ``/diagnostics`` (1 Hz wall). Subscribes
+reliable keep-last 1000; ``/diagnostics`` (1 Hz wall); ``/plant/status``
+(diagnostic_msgs/DiagnosticStatus, one message per change of the run's state: matched,
+stalled, complete, diverged; ``messages.encode.status_msg``), which the launcher follows.
+Subscribes
 ``/effort_controller/commands`` (std_msgs/Float64MultiArray, tau [N m]).
 
 Modes (parameter ``mode``)
@@ -15,7 +18,9 @@ lockstep
     k + 1. The run starts once the graph is matched: /joint_states and /contact/wrench have
     subscribers, /clock has a reliable subscriber (the trajectory node; every discovered
     /clock subscriber matched), /effort_controller/commands has a publisher, and each of the
-    three published topics has ``wait_for_subscribers`` more subscribers (e.g. a recorder).
+    three published topics has ``wait_for_subscribers`` more subscribers (e.g. a recorder);
+    /plant/status has ``wait_for_status_subscribers`` subscribers, every discovered one
+    matched.
     No command within ``lockstep_timeout_s`` of wall time: an error naming the command's
     publishers is logged (again after each further timeout) and counted; the plant keeps
     waiting.
@@ -36,8 +41,9 @@ Parameters
 ----------
 The shared ones, ``mode``, ``plant_step_s``, ``integrator``, ``tool_mass_kg``, friction,
 gravity, ``torque_limit_n_m``, ``initial_position_m``, ``command_timeout_ticks``,
-``lockstep_timeout_s``, ``wait_for_subscribers``, ``brake_damping_n_m_s`` (all read-only;
-see config/defaults.yaml). ``use_sim_time`` stays false: the plant makes the time.
+``lockstep_timeout_s``, ``wait_for_subscribers``, ``wait_for_status_subscribers``,
+``brake_damping_n_m_s`` (all read-only; see config/defaults.yaml). ``use_sim_time`` stays
+false: the plant makes the time.
 """
 
 from __future__ import annotations
@@ -48,12 +54,14 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from puma_force_ros import graph
 from puma_force_ros.core.model import Puma3Arm
 from puma_force_ros.core.plant import Plant
 from puma_force_ros.core.scenario import (
@@ -62,6 +70,7 @@ from puma_force_ros.core.scenario import (
     check_period_ratio,
 )
 from puma_force_ros.errors import ConfigurationError, PlantDivergedError
+from puma_force_ros.messages.encode import status_msg
 from puma_force_ros.nodes.conversions import (
     MessageRejectedError,
     clock_msg,
@@ -96,6 +105,7 @@ class PlantNode(Node):
         self._period_s: float = v['control_period_s']
         self.ticks: int = int(round(v['duration_s'] / self._period_s))
         self._extra_subscribers: int = v['wait_for_subscribers']
+        self._status_subscribers: int = v['wait_for_status_subscribers']
         self._command_timeout_ticks: int = v['command_timeout_ticks']
         self._lockstep_timeout_s: float = v['lockstep_timeout_s']
         self._brake_damping: float = v['brake_damping_n_m_s']
@@ -132,6 +142,9 @@ class PlantNode(Node):
         self.clock_publisher = self.endpoints.publisher(Clock, '/clock')
         self.joint_publisher = self.endpoints.publisher(JointState, '/joint_states')
         self.contact_publisher = self.endpoints.publisher(WrenchStamped, '/contact/wrench')
+        self.status_publisher = self.endpoints.publisher(
+            DiagnosticStatus, graph.topic('plant/status').ros_name)
+        self._matched_at: float | None = None
         (self.command_subscription,) = self.endpoints.inputs(
             [(Float64MultiArray, '/effort_controller/commands', self.on_command)]
         )
@@ -167,6 +180,13 @@ class PlantNode(Node):
             matched = publisher.get_subscription_count()
             if matched < 1 + extra or matched < self.count_subscribers(topic):
                 return False
+        # The status topic's subscribers (the launcher) matched, so that the 'complete'
+        # status reaches them before this process exits.
+        status = self.status_publisher
+        matched = status.get_subscription_count()
+        if matched < self._status_subscribers or matched < self.count_subscribers(
+                status.topic_name):
+            return False
         infos = self.get_subscriptions_info_by_topic('/clock')
         reliable = [i for i in infos if i.qos_profile.reliability == ReliabilityPolicy.RELIABLE]
         matched = self.clock_publisher.get_subscription_count()
@@ -177,9 +197,9 @@ class PlantNode(Node):
             return
         self._gate.cancel()
         self.started = True
-        self.get_logger().info(
-            f'graph matched; {self.mode} run of {self.ticks} ticks of {self._period_s} s.'
-        )
+        self._matched_at = time.monotonic()
+        self._announce('matched', f'graph matched; {self.mode} run of {self.ticks} ticks of '
+                                  f'{self._period_s} s.')
         if self.ticks == 0:
             self._complete()
             return
@@ -210,7 +230,8 @@ class PlantNode(Node):
         try:
             self._effort = self.plant.advance(tau, self._period_s)
         except PlantDivergedError as exc:
-            self.get_logger().error(f'plant diverged at tick {self.tick}: {exc}')
+            self._announce('diverged', f'plant diverged at tick {self.tick}: {exc}',
+                           error=True)
             self._finish(1)
             return False
         self.tick += 1
@@ -220,12 +241,22 @@ class PlantNode(Node):
         return True
 
     def _complete(self) -> None:
-        self.get_logger().info(
+        run_s = time.monotonic() - self._matched_at if self._matched_at is not None else 0.0
+        self._announce(
+            'complete',
             f'scenario complete: {self.ticks} ticks ({self.ticks * self._period_s:g} s '
             f'simulated), {self.plant.saturations} saturated, {self.late_ticks} late, '
-            f'{self.rejections.counter.total} commands rejected.'
+            f'{self.rejections.counter.total} commands rejected.',
+            ticks=self.ticks, run_wall_s=run_s,
         )
+        # The process exits next: let the status reach its subscribers first.
+        self.status_publisher.wait_for_all_acked(Duration(seconds=2.0))
         self._finish(0)
+
+    def _announce(self, state: str, text: str, error: bool = False, **values: object) -> None:
+        """Log ``text`` and publish it with ``state`` on the status topic."""
+        (self.get_logger().error if error else self.get_logger().info)(text)
+        self.status_publisher.publish(status_msg(state, text, values))
 
     def _finish(self, status: int) -> None:
         self._waiting_since = None
@@ -296,9 +327,11 @@ class PlantNode(Node):
         ]
         who = f'the controller ({", ".join(publishers)})' if publishers else (
             'the controller (no node publishes /effort_controller/commands)')
-        self.get_logger().error(
+        self._announce(
+            'stalled',
             f'lockstep stalled: no command from {who} within lockstep_timeout_s = '
-            f'{self._lockstep_timeout_s:g} s after tick {self.tick}; still waiting.'
+            f'{self._lockstep_timeout_s:g} s after tick {self.tick}; still waiting.',
+            error=True, tick=self.tick,
         )
 
     def _record_latency(self, latency_s: float) -> None:
