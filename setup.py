@@ -2,6 +2,7 @@
 
 from glob import glob
 import os
+import runpy
 
 from setuptools import find_packages, setup
 
@@ -16,6 +17,14 @@ def _config_data_files() -> list[tuple[str, list[str]]]:
             target = os.path.join('share', package_name, os.path.dirname(path))
             grouped.setdefault(target, []).append(path)
     return sorted(grouped.items())
+
+
+def _node_scripts() -> list[str]:
+    """One console script per node of the graph contract (puma_force_ros/graph.py, which
+    imports only the standard library, so it is read here without importing the package)."""
+    graph = runpy.run_path(os.path.join(os.path.dirname(os.path.abspath(__file__)),
+                                        package_name, 'graph.py'))
+    return [f'{n.name} = {n.module}:main' for n in graph['NODES']]
 
 
 setup(
@@ -60,11 +69,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'plant = puma_force_ros.nodes.plant_node:main',
-            'ft_sensor = puma_force_ros.nodes.ft_sensor_node:main',
-            'trajectory = puma_force_ros.nodes.trajectory_node:main',
-            'controller = puma_force_ros.nodes.controller_node:main',
-            'recorder = puma_force_ros.nodes.recorder_node:main',
+            *_node_scripts(),
             'bringup = puma_force_ros.bringup:main',
             'simulate = puma_force_ros.simulate:main',
             'replay = puma_force_ros.replay:main',

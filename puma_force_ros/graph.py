@@ -12,9 +12,10 @@ whose names ROS fixes, are absolute. `ros_name` gives the name the nodes use tod
 absolute ``'/joint_states'``); putting the graph in a namespace is the one line of
 `ros_name`.
 
-Adding a node: one `NodeSpec` row in `NODES` (plus its module, its parameter schema and its
-console script). Adding a controller signal: one `SignalSpec` row in `SIGNALS` and one
-`ControllerSignal` row in `CONTROLLER_SIGNAL_SPECS` (plus the field of ``ControllerOutput``).
+Adding a node: one `NodeSpec` row in `NODES` and a `TopicSpec` row per topic it publishes
+(plus its module and its parameter schema; setup.py reads its console script from here).
+Adding a controller signal: one `ControllerSignal` row in `CONTROLLER_SIGNAL_SPECS` (plus the
+field of ``ControllerOutput`` and the line of ``core.simulator.simulate`` that records it).
 """
 
 from __future__ import annotations
@@ -134,13 +135,16 @@ class ControllerSignal:
     Attributes
     ----------
     field : str
-        Attribute of ``core.control.ControllerOutput`` (also the `SIGNALS` name).
+        Attribute of ``core.control.ControllerOutput`` (also the `SIGNALS` name), shape (3,).
     topic : str
         Relative topic name.
+    unit : str
+        SI unit of the samples.
     """
 
     field: str
     topic: str
+    unit: str
 
 
 #: QoS classes of the topics: 'loop' (reliable, keep-last 1000, transient local: nothing of
@@ -157,41 +161,35 @@ NODES: tuple[NodeSpec, ...] = (
              in_loop=False),
 )
 
+#: The controller's internal signals, each on its own Vector3Stamped topic.
+CONTROLLER_SIGNAL_SPECS: tuple[ControllerSignal, ...] = (
+    ControllerSignal('x', 'controller/position', 'm'),
+    ControllerSignal('x_c', 'controller/position_command', 'm'),
+    ControllerSignal('dx', 'controller/force_offset', 'm'),
+    ControllerSignal('force_error', 'controller/force_error', 'N'),
+    ControllerSignal('v', 'controller/disturbance', 'N'),
+    ControllerSignal('phi', 'controller/compensation', 'N'),
+    ControllerSignal('weight_norms', 'controller/network_weights', '1'),
+)
+
 #: Every signal of a run: name, shape per sample, unit, and for those no topic carries the
-#: topic they are computed from.
+#: topic they are computed from; the controller signals follow from the table above.
 SIGNALS: tuple[SignalSpec, ...] = (
     SignalSpec('q', (3,), 'rad'),
     SignalSpec('qd', (3,), 'rad/s'),
     SignalSpec('tau', (3,), 'N m', derived_from='effort_controller/commands'),
     SignalSpec('tau_command', (3,), 'N m'),
-    SignalSpec('x', (3,), 'm'),
     SignalSpec('xd', (3,), 'm/s', derived_from='joint_states'),
     SignalSpec('x_d', (3,), 'm'),
     SignalSpec('xd_d', (3,), 'm/s'),
     SignalSpec('xdd_d', (3,), 'm/s^2'),
-    SignalSpec('x_c', (3,), 'm'),
-    SignalSpec('dx', (3,), 'm'),
     SignalSpec('f_e', (3,), 'N'),
     SignalSpec('f_meas', (3,), 'N'),
     SignalSpec('f_d', (3,), 'N'),
-    SignalSpec('force_error', (3,), 'N'),
-    SignalSpec('v', (3,), 'N'),
-    SignalSpec('phi', (3,), 'N'),
-    SignalSpec('weight_norms', (3,), '1'),
     SignalSpec('normal', (3,), '1', derived_from='joint_states'),
     SignalSpec('stiffness', (), 'N/m', derived_from='joint_states'),
     SignalSpec('penetration', (), 'm', derived_from='joint_states'),
-)
-
-#: The controller's internal signals, each on its own Vector3Stamped topic.
-CONTROLLER_SIGNAL_SPECS: tuple[ControllerSignal, ...] = (
-    ControllerSignal('x', 'controller/position'),
-    ControllerSignal('x_c', 'controller/position_command'),
-    ControllerSignal('dx', 'controller/force_offset'),
-    ControllerSignal('force_error', 'controller/force_error'),
-    ControllerSignal('v', 'controller/disturbance'),
-    ControllerSignal('phi', 'controller/compensation'),
-    ControllerSignal('weight_norms', 'controller/network_weights'),
+    *(SignalSpec(c.field, (3,), c.unit) for c in CONTROLLER_SIGNAL_SPECS),
 )
 
 _VECTOR3_STAMPED = 'geometry_msgs/msg/Vector3Stamped'
