@@ -255,7 +255,11 @@ class PlantNode(Node):
 
     def _announce(self, state: str, text: str, error: bool = False, **values: object) -> None:
         """Log ``text`` and publish it with ``state`` on the status topic."""
-        (self.get_logger().error if error else self.get_logger().info)(text)
+        # Two call sites: rclpy refuses one call site logging at two severities.
+        if error:
+            self.get_logger().error(text)
+        else:
+            self.get_logger().info(text)
         self.status_publisher.publish(status_msg(state, text, values))
 
     def _finish(self, status: int) -> None:
