@@ -235,9 +235,15 @@ def test_short_run_completes_with_metrics_and_recording(tmp_path: Path,
     assert counts['/clock'] == 60 and counts['/effort_controller/commands'] == 60
     import json
 
-    data = json.loads(summary.read_text())
+    def no_constants(name: str) -> None:
+        raise AssertionError(f'--summary-json holds the non-standard literal {name}')
+
+    data = json.loads(summary.read_text(), parse_constant=no_constants)
     assert data['complete'] and data['failure'] is None
     assert data['metrics']['ticks_observed'] == data['metrics']['ticks_expected'] == 60
+    # from the plant's /plant/status messages, not its log text
+    assert data['plant_report'].startswith('60 ticks (0.3 s simulated)')
+    assert 0.0 < data['plant_run_wall_s'] < data['wall_s'] and data['startup_s'] > 0.0
     assert (tmp_path / 'run.overrides.yaml').is_file()
 
 
