@@ -79,17 +79,17 @@ class Probe:
     def __init__(self, context: Any) -> None:
         import rclpy
 
-        from puma_force_ros.nodes.conversions import TOPICS, message_class
+        from puma_force_ros import graph
+        from puma_force_ros.nodes.conversions import message_class
         from puma_force_ros.nodes.node_parameters import LOOP_QOS
 
         self.node = rclpy.create_node('probe', context=context)
         self.messages: dict[str, list[Any]] = {}
-        for topic, type_name in TOPICS.items():
-            if topic == '/diagnostics':
-                continue
+        for spec in graph.tick_topics():  # every topic carrying one message per tick
+            topic = spec.ros_name
             self.messages[topic] = []
             self.node.create_subscription(
-                message_class(type_name), topic, self.messages[topic].append, LOOP_QOS
+                message_class(spec.type_name), topic, self.messages[topic].append, LOOP_QOS
             )
 
     def count(self, topic: str) -> int:
