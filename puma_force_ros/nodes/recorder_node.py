@@ -55,9 +55,6 @@ import time
 from typing import Any
 
 from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
     SetParametersResult,
 )
 import rclpy
@@ -76,7 +73,7 @@ from puma_force_ros.io.mcap_log import McapLogWriter
 from puma_force_ros.io.msgdefs import message_definition
 from puma_force_ros.io.offline import PUBLISHER_DEPTH, message_class, run_metadata
 from puma_force_ros.io.qos import qos_yaml
-from puma_force_ros.nodes.node_parameters import take_queued
+from puma_force_ros.nodes.node_parameters import descriptor, take_queued
 from puma_force_ros.parameters import node_specs
 
 __all__ = ['RecorderNode', 'main', 'stamp_reader']
@@ -131,21 +128,6 @@ def stamp_reader(type_name: str) -> Callable[[bytes], int | None] | None:
         return sec * 1_000_000_000 + nanosec
 
     return read
-
-
-def _descriptor(spec: Any) -> ParameterDescriptor:
-    descriptor = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
-    if spec.kind == 'float' and (spec.low is not None or spec.high is not None):
-        low = -sys.float_info.max if spec.low is None else float(spec.low)
-        high = sys.float_info.max if spec.high is None or spec.high == float('inf') else float(
-            spec.high)
-        descriptor.floating_point_range = [
-            FloatingPointRange(from_value=low, to_value=high, step=0.0)]
-    elif spec.kind == 'int' and (spec.low is not None or spec.high is not None):
-        low = -(2**63) if spec.low is None else int(spec.low)
-        high = 2**63 - 1 if spec.high is None else int(spec.high)
-        descriptor.integer_range = [IntegerRange(from_value=low, to_value=high, step=0)]
-    return descriptor
 
 
 class _Topic:
@@ -220,7 +202,7 @@ class RecorderNode(Node):
 
     def _declare_parameters(self) -> None:
         for spec in node_specs('recorder'):
-            self.declare_parameter(spec.name, spec.default, _descriptor(spec))
+            self.declare_parameter(spec.name, spec.default, descriptor(spec))
         self.add_on_set_parameters_callback(self._check_parameters)
 
     def _check_parameters(self, parameters: list[Any]) -> SetParametersResult:
