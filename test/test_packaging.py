@@ -87,8 +87,9 @@ def test_package_xml_python_dependencies_follow_setup_py() -> None:
 
     required = {_normal(r) for r in _setup_keyword('install_requires')}
     tests = {_normal(r) for r in _setup_keyword('extras_require')['test']}
-    # every exec key is a run-time requirement; mcap has no rosdep key (a comment says so)
-    assert keys('exec_depend') == required - {'mcap'}
+    # every exec key is a run-time requirement; mcap and mcap-ros2-support have no rosdep
+    # keys (a comment says so)
+    assert keys('exec_depend') == required - {'mcap', 'mcap-ros2-support'}
     assert keys('test_depend') <= tests
     assert keys('exec_depend').isdisjoint(keys('test_depend'))
 
