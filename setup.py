@@ -22,6 +22,7 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'test.*']),
+    package_data={package_name: ['io/interfaces/*/msg/*']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -51,6 +52,7 @@ setup(
             'ros-rosgraph-msgs',
             'ros-trajectory-msgs',
             'ros-diagnostic-msgs',
+            'ros-visualization-msgs',
         ],
     },
     zip_safe=True,

@@ -136,7 +136,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             kind = results[0].controller_kind
             logged = {node: {**values, 'kind': kind} if node == 'controller' else values
                       for node, values in params.items()}
-            write_simulation_mcap(results[0], args.mcap, parameters=logged)
+            write_simulation_mcap(results[0], args.mcap, parameters=logged, view=True)
             print(f'wrote {args.mcap}', file=sys.stderr)
     except PumaForceError as exc:
         print(f'error: {exc}', file=sys.stderr)

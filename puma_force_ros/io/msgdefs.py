@@ -98,6 +98,8 @@ def _share_directory(package: str) -> str:
         pass
     for prefix in dict.fromkeys((sys.prefix, sys.base_prefix)):
         candidates.append(os.path.join(prefix, 'share', package))
+    # Definitions this package ships for interface packages PyPI lacks (tf2_msgs).
+    candidates.append(os.path.join(os.path.dirname(__file__), 'interfaces', package))
     for candidate in candidates:
         if os.path.isdir(candidate):
             return candidate

@@ -151,6 +151,7 @@ def write_simulation_mcap(
     compression: str = 'zstd',
     chunk_size: int = 1024 * 1024,
     overwrite: bool = True,
+    view: bool = False,
 ) -> str:
     """Write an offline run as the MCAP log a recorded graph run of it gives.
 
@@ -169,6 +170,9 @@ def write_simulation_mcap(
         Uncompressed chunk size [bytes].
     overwrite : bool
         Replace an existing file.
+    view : bool
+        Also write the 3D view (robot description, TF, markers; see
+        `puma_force_ros.io.view_log`).
 
     Returns
     -------
@@ -218,6 +222,10 @@ def write_simulation_mcap(
                 messages.append((topic, cv.vector3_msg(ns, s[name][k])))
             for topic, msg in messages:
                 log.write(topic, serialize_message(msg), ns, ns)
+        if view:
+            from puma_force_ros.io.view_log import write_view
+
+            write_view(log, result)
         return log.path
 
 

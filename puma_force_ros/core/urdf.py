@@ -1,0 +1,285 @@
+"""A URDF of the modelled arm, generated from the AKB86 data of `puma_force_ros.core.puma560`.
+
+    python -m puma_force_ros.core.urdf                      # print it
+    python -m puma_force_ros.core.urdf --tool-mass-kg 2.0 -o puma560.urdf
+
+Nothing in the description is typed in by hand: every joint origin is the modified-DH
+transform ``RotX(alpha(i-1)) TransX(a(i-1)) TransZ(d(i))`` of `puma560` at q_i = 0, every
+inertial block is the table's mass, COM and tensor, so the file cannot drift from the model.
+
+Tree (frame names are the TF frames the logs carry)::
+
+    base_link --joint_1 (revolute, z)--> link_1 --joint_2--> link_2 --joint_3--> link_3
+    link_3 --wrist_lock (fixed, frame 4 at q4 = 0)--> wrist --tool_mount (fixed)--> tool
+
+* ``base_link`` is frame 0 of the model (the shoulder, z up, gravity along -z).
+* ``link_1 .. link_3`` are DH frames 1..3; joint i turns about z of frame i, so the URDF
+  joint axis is (0, 0, 1) in the child frame and ``T_parent_child = origin * Rz(q_i)``.
+* ``wrist`` is frame 4 at zero wrist angles: links 4, 5 and 6 of the locked wrist, lumped
+  into one body expressed in frame 4 (parallel-axis theorem, tensors rotated to frame 4).
+* ``tool`` is the wrist centre (the controlled point X, origin of frame 4) carrying the tool
+  point mass.
+
+Lumping ``link_3``, ``wrist`` and ``tool`` together gives exactly the lumped link 3 of
+`puma560.wrist_locked_chain`, the model the controller and the plant integrate.
+
+Joint limits are the PUMA 560's range of motion as tabulated in P. Corke's Robotics Toolbox
+(joint 1 +-160 deg, joint 2 -45..225 deg, joint 3 -225..45 deg in its standard-DH angles),
+mapped to this package's angles (q2 and q3 have the opposite sign: here
+q = (0, -pi/2, pi/2) is the upright ready pose); effort limits are the plant's default
+torque limit. The model itself enforces no position limit; the limits are informative.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+import math
+from pathlib import Path
+import sys
+import xml.etree.ElementTree as ET
+
+import numpy as np
+
+from puma_force_ros.core import puma560
+from puma_force_ros.core.serial_chain import lump_bodies
+
+__all__ = [
+    'FRAME_NAMES',
+    'JOINT_LIMITS_RAD',
+    'JOINT_NAMES',
+    'ROBOT_NAME',
+    'main',
+    'matrix_to_rpy',
+    'robot_description',
+    'wrist_body',
+]
+
+ROBOT_NAME = 'puma560_wrist_locked'
+
+#: The URDF's joints driven by the model's q1, q2, q3.
+JOINT_NAMES = ('joint_1', 'joint_2', 'joint_3')
+
+#: Link (= TF frame) names, base first.
+FRAME_NAMES = ('base_link', 'link_1', 'link_2', 'link_3', 'wrist', 'tool')
+
+_DEG = math.pi / 180.0
+
+#: (lower, upper) position limit of joints 1..3 in this package's angles [rad].
+JOINT_LIMITS_RAD = (
+    (-160.0 * _DEG, 160.0 * _DEG),
+    (-225.0 * _DEG, 45.0 * _DEG),
+    (-45.0 * _DEG, 225.0 * _DEG),
+)
+
+#: Effort limit of joints 1..3 [N m] (the plant's default saturation).
+_EFFORT_N_M = 1000.0
+#: Velocity limit of joints 1..3 [rad/s], a generous bound (the model has none).
+_VELOCITY_RAD_PER_S = 10.0
+
+# Visual sizes [m]; geometry only, no part of the dynamics.
+_LINK_RADIUS_M = 0.035
+_JOINT_RADIUS_M = 0.055
+_PEDESTAL_HEIGHT_M = 0.6604
+_PEDESTAL_RADIUS_M = 0.09
+_TOOL_RADIUS_M = 0.03
+
+
+def matrix_to_rpy(rot: np.ndarray) -> tuple[float, float, float]:
+    """Return URDF roll, pitch, yaw [rad] of a rotation matrix, ``R = Rz(y) Ry(p) Rx(r)``.
+
+    Parameters
+    ----------
+    rot : np.ndarray
+        (3, 3) rotation matrix.
+
+    Returns
+    -------
+    tuple of float
+        (roll, pitch, yaw) [rad]; at pitch = +-pi/2 the roll is set to 0.
+    """
+    r = np.asarray(rot, dtype=float)
+    pitch = math.atan2(-r[2, 0], math.hypot(r[0, 0], r[1, 0]))
+    if math.hypot(r[0, 0], r[1, 0]) < 1e-12:
+        return 0.0, pitch, math.atan2(-r[0, 1], r[1, 1])
+    return math.atan2(r[2, 1], r[2, 2]), pitch, math.atan2(r[1, 0], r[0, 0])
+
+
+def _fmt(values: Sequence[float]) -> str:
+    # repr of a float round-trips exactly, so the file carries the model's numbers to the bit.
+    return ' '.join(repr(float(v) + 0.0) for v in values)
+
+
+def _origin(parent: ET.Element, transform: np.ndarray) -> None:
+    ET.SubElement(parent, 'origin', xyz=_fmt(transform[:3, 3]),
+                  rpy=_fmt(matrix_to_rpy(transform[:3, :3])))
+
+
+def _inertial(link: ET.Element, mass: float, com: np.ndarray, tensor: np.ndarray) -> None:
+    inertial = ET.SubElement(link, 'inertial')
+    ET.SubElement(inertial, 'origin', xyz=_fmt(com), rpy='0.0 0.0 0.0')
+    ET.SubElement(inertial, 'mass', value=repr(float(mass)))
+    t = np.asarray(tensor, dtype=float)
+    ET.SubElement(inertial, 'inertia', **{
+        'ixx': repr(float(t[0, 0])), 'ixy': repr(float(t[0, 1])), 'ixz': repr(float(t[0, 2])),
+        'iyy': repr(float(t[1, 1])), 'iyz': repr(float(t[1, 2])), 'izz': repr(float(t[2, 2])),
+    })
+
+
+def _visual(link: ET.Element, name: str, transform: np.ndarray, shape: str,
+            rgba: str, **size: float) -> None:
+    visual = ET.SubElement(link, 'visual', name=name)
+    _origin(visual, transform)
+    geometry = ET.SubElement(visual, 'geometry')
+    ET.SubElement(geometry, shape, **{k: repr(float(v)) for k, v in size.items()})
+    material = ET.SubElement(visual, 'material', name=f'{name}_colour')
+    ET.SubElement(material, 'color', rgba=rgba)
+
+
+def _segment(p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarray, float]:
+    """Pose of a cylinder (z along its axis) from ``p0`` to ``p1``, and its length [m]."""
+    d = np.asarray(p1, dtype=float) - np.asarray(p0, dtype=float)
+    length = float(np.linalg.norm(d))
+    z = d / length if length > 0.0 else np.array([0.0, 0.0, 1.0])
+    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    t = np.eye(4)
+    t[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    t[:3, 3] = 0.5 * (np.asarray(p0, dtype=float) + np.asarray(p1, dtype=float))
+    return t, length
+
+
+def _rod(link: ET.Element, name: str, p0: np.ndarray, p1: np.ndarray, radius: float,
+         rgba: str) -> None:
+    pose, length = _segment(p0, p1)
+    if length > 0.0:
+        _visual(link, name, pose, 'cylinder', rgba, radius=radius, length=length)
+
+
+def wrist_body() -> tuple[float, np.ndarray, np.ndarray]:
+    """Links 4, 5, 6 at q4 = q5 = q6 = 0 lumped into one body in frame 4.
+
+    Returns
+    -------
+    mass : float
+        [kg].
+    com : np.ndarray
+        (3,) COM in frame 4 [m].
+    inertia : np.ndarray
+        (3, 3) tensor about that COM, axes of frame 4 [kg m^2].
+    """
+    full = puma560.six_link_chain(0.0)
+    t = np.eye(4)
+    bodies = []
+    for k in range(3, 6):
+        if k > 3:
+            t = t @ full.links[k].transform(0.0)
+        rot, origin = t[:3, :3], t[:3, 3]
+        bodies.append((puma560.MASS_KG[k], origin + rot @ np.array(puma560.COM_M[k]),
+                       rot @ np.diag(puma560.INERTIA_KG_M2[k]) @ rot.T))
+    return lump_bodies(bodies)
+
+
+def robot_description(tool_mass_kg: float = 2.0) -> str:
+    """Return the URDF (XML text) of the wrist-locked arm with a point tool.
+
+    Parameters
+    ----------
+    tool_mass_kg : float
+        Point mass of the tool at the wrist centre [kg], >= 0.
+
+    Returns
+    -------
+    str
+        The URDF document, starting with an XML declaration.
+
+    Raises
+    ------
+    ValueError
+        If the tool mass is negative or not finite.
+    """
+    if not math.isfinite(tool_mass_kg) or tool_mass_kg < 0.0:
+        raise ValueError(f'tool_mass_kg must be finite and >= 0, got {tool_mass_kg!r}.')
+    chain = puma560.six_link_chain(0.0)
+    robot = ET.Element('robot', name=ROBOT_NAME)
+    grey, orange, dark = '0.75 0.75 0.78 1.0', '0.95 0.55 0.15 1.0', '0.25 0.25 0.3 1.0'
+
+    base = ET.SubElement(robot, 'link', name='base_link')
+    _rod(base, 'pedestal', np.array([0.0, 0.0, -_PEDESTAL_HEIGHT_M]), np.zeros(3),
+         _PEDESTAL_RADIUS_M, dark)
+
+    parent = 'base_link'
+    for i in range(3):
+        link = chain.links[i]
+        child = FRAME_NAMES[i + 1]
+        joint = ET.SubElement(robot, 'joint', name=JOINT_NAMES[i], type='revolute')
+        ET.SubElement(joint, 'parent', link=parent)
+        ET.SubElement(joint, 'child', link=child)
+        _origin(joint, link.transform(0.0))
+        ET.SubElement(joint, 'axis', xyz='0.0 0.0 1.0')
+        lower, upper = JOINT_LIMITS_RAD[i]
+        ET.SubElement(joint, 'limit', lower=repr(lower), upper=repr(upper),
+                      effort=repr(_EFFORT_N_M), velocity=repr(_VELOCITY_RAD_PER_S))
+        element = ET.SubElement(robot, 'link', name=child)
+        _inertial(element, puma560.MASS_KG[i], np.array(puma560.COM_M[i]),
+                  np.diag(puma560.INERTIA_KG_M2[i]))
+        # Visuals: a joint housing on the axis, and a rod to the next frame's origin.
+        housing = np.eye(4)
+        _visual(element, f'{child}_joint', housing, 'cylinder', grey,
+                radius=_JOINT_RADIUS_M, length=2.0 * _JOINT_RADIUS_M)
+        following = (chain.links[i + 1].transform(0.0)[:3, 3] if i < 2
+                     else puma560.wrist_centre_in_frame3())
+        if i == 1:
+            # The upper arm: from the shoulder along x2 to the elbow, the offset d3 along z3.
+            elbow = np.array([following[0], following[1], 0.0])
+            _rod(element, 'upper_arm', np.zeros(3), elbow, _LINK_RADIUS_M, orange)
+            _rod(element, 'elbow_offset', elbow, following, _LINK_RADIUS_M, orange)
+        else:
+            _rod(element, f'{child}_rod', np.zeros(3), following, _LINK_RADIUS_M, orange)
+        parent = child
+
+    wrist_lock = ET.SubElement(robot, 'joint', name='wrist_lock', type='fixed')
+    ET.SubElement(wrist_lock, 'parent', link='link_3')
+    ET.SubElement(wrist_lock, 'child', link='wrist')
+    _origin(wrist_lock, chain.links[3].transform(0.0))
+    wrist = ET.SubElement(robot, 'link', name='wrist')
+    _inertial(wrist, *wrist_body())
+    _visual(wrist, 'wrist_ball', np.eye(4), 'sphere', grey, radius=_JOINT_RADIUS_M)
+
+    mount = ET.SubElement(robot, 'joint', name='tool_mount', type='fixed')
+    ET.SubElement(mount, 'parent', link='wrist')
+    ET.SubElement(mount, 'child', link='tool')
+    _origin(mount, np.eye(4))
+    tool = ET.SubElement(robot, 'link', name='tool')
+    _inertial(tool, tool_mass_kg, np.zeros(3), np.zeros((3, 3)))
+    _visual(tool, 'tool_tip', np.eye(4), 'sphere', orange, radius=_TOOL_RADIUS_M)
+
+    ET.indent(robot, space='  ')
+    body = ET.tostring(robot, encoding='unicode')
+    return '<?xml version="1.0"?>\n' + body + '\n'
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console entry: print the URDF, or write it to a file; returns the exit status."""
+    p = argparse.ArgumentParser(prog='python -m puma_force_ros.core.urdf',
+                                description='Print the URDF of the modelled PUMA 560.')
+    p.add_argument('--tool-mass-kg', type=float, default=2.0,
+                   help='tool point mass at the wrist centre [kg] (default 2.0)')
+    p.add_argument('-o', '--output', type=Path, default=None, help='write to this file')
+    args = p.parse_args(argv)
+    try:
+        text = robot_description(args.tool_mass_kg)
+    except ValueError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 2
+    if args.output is None:
+        sys.stdout.write(text)
+    else:
+        args.output.write_text(text, encoding='utf-8')
+        print(f'wrote {args.output}', file=sys.stderr)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,273 @@
+"""The 3D view of a run in its log: robot description, TF frames and markers.
+
+Topics written (all in ``base_link``, stamps = the tick's time t_k = k T_e):
+
+===========================  ==============================  ================================
+topic                        type                            when
+===========================  ==============================  ================================
+``/robot_description``       std_msgs/msg/String             once, at t = 0 (the URDF of
+                                                             `puma_force_ros.core.urdf`)
+``/tf_static``               tf2_msgs/msg/TFMessage          once, at t = 0: link_3 -> wrist,
+                                                             wrist -> tool
+``/tf``                      tf2_msgs/msg/TFMessage          every tick: base_link -> link_1,
+                                                             link_1 -> link_2, link_2 -> link_3
+``/visualization/markers``   visualization_msgs/MarkerArray  frames at ``rate_hz`` of
+                                                             simulated time
+===========================  ==============================  ================================
+
+tf2_msgs has no PyPI wheel, so TFMessage is never built as an rclpy message: its definition
+ships with this package (``io/interfaces/tf2_msgs``, the public one-line
+``geometry_msgs/TransformStamped[] transforms``) and it is CDR-encoded by mcap-ros2-support's
+dynamic encoder from the complete definition (`puma_force_ros.io.msgdefs`). The tests decode
+it with rosbags and with mcap-ros2-support.
+
+`ViewWriter` writes the four topics of an offline run; `JointStateTf` turns the recorder's
+raw /joint_states into /tf and /tf_static while it records a live run.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from functools import cache
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from puma_force_ros.core.environment import Surface
+from puma_force_ros.core.urdf import robot_description
+from puma_force_ros.core.visual import ArmGeometry, is_frame_tick, scene, surface_mesh
+from puma_force_ros.io.mcap_log import McapLogWriter
+from puma_force_ros.io.msgdefs import message_definition
+from puma_force_ros.io.qos import qos_yaml
+
+__all__ = [
+    'MARKERS_TOPIC',
+    'ROBOT_DESCRIPTION_TOPIC',
+    'TF_STATIC_TOPIC',
+    'TF_TOPIC',
+    'TF_TYPE',
+    'VIEW_TOPICS',
+    'JointStateTf',
+    'ViewSettings',
+    'ViewState',
+    'ViewWriter',
+    'tf_message_bytes',
+    'write_view',
+]
+
+TF_TYPE = 'tf2_msgs/msg/TFMessage'
+TF_TOPIC = '/tf'
+TF_STATIC_TOPIC = '/tf_static'
+ROBOT_DESCRIPTION_TOPIC = '/robot_description'
+MARKERS_TOPIC = '/visualization/markers'
+
+#: Topic -> type of everything `ViewWriter` writes.
+VIEW_TOPICS = {
+    ROBOT_DESCRIPTION_TOPIC: 'std_msgs/msg/String',
+    TF_STATIC_TOPIC: TF_TYPE,
+    TF_TOPIC: TF_TYPE,
+    MARKERS_TOPIC: 'visualization_msgs/msg/MarkerArray',
+}
+
+_NS = 1_000_000_000
+#: QoS of the latched topics, as robot_state_publisher offers them.
+LATCHED_QOS = {'depth': 1, 'durability': 'transient_local'}
+
+
+@cache
+def _tf_encoder() -> Callable[[Any], bytes]:
+    from mcap_ros2._dynamic import serialize_dynamic
+
+    return serialize_dynamic(TF_TYPE, message_definition(TF_TYPE))[TF_TYPE]
+
+
+def _transform_dict(ns: int, parent: str, child: str, t: np.ndarray) -> dict[str, Any]:
+    x, y, z, w = Rotation.from_matrix(t[:3, :3]).as_quat()
+    return {
+        'header': {'stamp': {'sec': ns // _NS, 'nanosec': ns % _NS}, 'frame_id': parent},
+        'child_frame_id': child,
+        'transform': {
+            'translation': {'x': float(t[0, 3]), 'y': float(t[1, 3]), 'z': float(t[2, 3])},
+            'rotation': {'x': float(x), 'y': float(y), 'z': float(z), 'w': float(w)},
+        },
+    }
+
+
+def tf_message_bytes(ns: int, transforms: Iterable[tuple[str, str, np.ndarray]]) -> bytes:
+    """CDR bytes of a tf2_msgs/msg/TFMessage.
+
+    Parameters
+    ----------
+    ns : int
+        Stamp of every transform [ns].
+    transforms : iterable of (parent, child, T)
+        Frame names and the (4, 4) pose of the child in the parent [m].
+    """
+    return _tf_encoder()({'transforms': [_transform_dict(ns, p, c, t) for p, c, t in transforms]})
+
+
+class ViewSettings:
+    """How a run is drawn.
+
+    Parameters
+    ----------
+    rate_hz : float
+        Marker frames per second of simulated time, > 0.
+    force_scale_m_per_n : float
+        Arrow length per newton [m/N].
+    surface_half_size_m : float
+        Half the side of the drawn surface patch [m]; the patch is centred on X at tick 0.
+    tool_mass_kg : float
+        Tool mass written into the URDF [kg].
+    """
+
+    def __init__(self, rate_hz: float = 30.0, force_scale_m_per_n: float = 0.005,
+                 surface_half_size_m: float = 0.35, tool_mass_kg: float = 2.0) -> None:
+        if not rate_hz > 0.0:
+            raise ValueError(f'rate_hz must be > 0, got {rate_hz!r}.')
+        self.rate_hz = float(rate_hz)
+        self.force_scale_m_per_n = float(force_scale_m_per_n)
+        self.surface_half_size_m = float(surface_half_size_m)
+        self.tool_mass_kg = float(tool_mass_kg)
+
+
+class ViewState:
+    """What a drawn sequence remembers between frames: the surface mesh and both paths.
+
+    Shared by the visualisation node and `ViewWriter`, so both draw the same frames.
+    """
+
+    def __init__(self, surface: Surface, settings: ViewSettings) -> None:
+        self.surface = surface
+        self.settings = settings
+        self.geometry = ArmGeometry()
+        self.mesh: np.ndarray | None = None
+        self.desired: list[np.ndarray] = []
+        self.travelled: list[np.ndarray] = []
+
+    def frame_msg(self, ns: int, q: np.ndarray, x_d: np.ndarray, f_e: np.ndarray,
+                  f_d: np.ndarray) -> Any:
+        """The MarkerArray of a frame at stamp ``ns`` [ns]; the paths grow by this frame."""
+        from puma_force_ros.nodes.visual_conversions import marker_array_msg
+
+        frame = scene(self.geometry, self.surface, ns / _NS, q, x_d, f_e, f_d,
+                      self.settings.force_scale_m_per_n)
+        if self.mesh is None:
+            self.mesh = surface_mesh(self.surface, frame.x, self.settings.surface_half_size_m)
+        self.desired.append(frame.x_d)
+        self.travelled.append(frame.x)
+        return marker_array_msg(ns, frame, self.mesh, np.array(self.desired),
+                                np.array(self.travelled))
+
+
+class JointStateTf:
+    """Writes /tf (and once /tf_static) for each raw /joint_states message into a log.
+
+    Parameters
+    ----------
+    log : McapLogWriter
+        The open log.
+    """
+
+    def __init__(self, log: McapLogWriter) -> None:
+        from sensor_msgs.msg import JointState
+
+        self._log = log
+        self._type = JointState
+        self._geometry = ArmGeometry()
+        self._static_written = False
+
+    def write_static(self, ns: int) -> None:
+        """Register the TF topics and write /tf_static stamped ``ns`` [ns] (once)."""
+        if self._static_written:
+            return
+        self._log.add_topic(TF_STATIC_TOPIC, TF_TYPE, qos_yaml(LATCHED_QOS))
+        self._log.add_topic(TF_TOPIC, TF_TYPE, qos_yaml({'depth': 100}))
+        fixed = self._geometry.joint_transforms(np.zeros(3))[3:]
+        self._log.write(TF_STATIC_TOPIC, tf_message_bytes(ns, fixed), ns, ns)
+        self._static_written = True
+
+    def write_q(self, ns: int, q: np.ndarray, log_time_ns: int | None = None) -> None:
+        """Write the /tf of joint angles ``q`` (3,) [rad] stamped ``ns`` [ns]."""
+        self.write_static(ns)
+        moving = self._geometry.joint_transforms(q)[:3]
+        self._log.write(TF_TOPIC, tf_message_bytes(ns, moving),
+                        ns if log_time_ns is None else log_time_ns, ns)
+
+    def __call__(self, data: bytes, log_time_ns: int) -> None:
+        """Decode one raw /joint_states message and write its /tf; bad messages are skipped."""
+        from rclpy.serialization import deserialize_message
+
+        from puma_force_ros.nodes.conversions import (
+            MessageRejectedError,
+            joint_state_arrays,
+            stamp_ns,
+        )
+
+        try:
+            msg = deserialize_message(data, self._type)
+            q = joint_state_arrays(msg)[0]
+            ns = stamp_ns(msg)
+        except (MessageRejectedError, RuntimeError, ValueError):
+            return
+        self.write_q(ns, q, log_time_ns)
+
+
+class ViewWriter:
+    """Writes the view topics of a run into a log, tick by tick.
+
+    Parameters
+    ----------
+    log : McapLogWriter
+        The open log.
+    surface : Surface
+        The scenario's surface.
+    control_period_s : float
+        T_e [s].
+    settings : ViewSettings
+        Rate, arrow scale, patch size, tool mass.
+    """
+
+    def __init__(self, log: McapLogWriter, surface: Surface, control_period_s: float,
+                 settings: ViewSettings | None = None) -> None:
+        self._log = log
+        self._te = float(control_period_s)
+        self.settings = settings or ViewSettings()
+        self._state = ViewState(surface, self.settings)
+        self._tf = JointStateTf(log)
+        log.add_topic(ROBOT_DESCRIPTION_TOPIC, VIEW_TOPICS[ROBOT_DESCRIPTION_TOPIC],
+                      qos_yaml(LATCHED_QOS))
+        log.add_topic(MARKERS_TOPIC, VIEW_TOPICS[MARKERS_TOPIC], qos_yaml({'depth': 10}))
+        self._description_written = False
+
+    def tick(self, k: int, ns: int, q: np.ndarray, x_d: np.ndarray, f_e: np.ndarray,
+             f_d: np.ndarray) -> None:
+        """Write tick ``k`` (stamp ``ns`` [ns]): its /tf, and its markers on a frame tick."""
+        from rclpy.serialization import serialize_message
+
+        from puma_force_ros.nodes.visual_conversions import robot_description_msg
+
+        if not self._description_written:
+            text = robot_description(self.settings.tool_mass_kg)
+            self._log.write(ROBOT_DESCRIPTION_TOPIC,
+                            serialize_message(robot_description_msg(text)), ns, ns)
+            self._description_written = True
+        self._tf.write_q(ns, q)
+        if is_frame_tick(k, self._te, self.settings.rate_hz):
+            msg = self._state.frame_msg(ns, q, x_d, f_e, f_d)
+            self._log.write(MARKERS_TOPIC, serialize_message(msg), ns, ns)
+
+
+def write_view(log: McapLogWriter, result: Any, settings: ViewSettings | None = None) -> None:
+    """Write the view topics of a whole offline run (`SimulationResult`) into ``log``."""
+    from puma_force_ros.nodes.conversions import tick_ns
+
+    scenario = result.scenario
+    te = scenario.control_period_s
+    if settings is None:
+        settings = ViewSettings(tool_mass_kg=scenario.plant.arm.tool_mass_kg)
+    writer = ViewWriter(log, scenario.environment.surface, te, settings)
+    s = result.signals
+    for k in range(len(result.t)):
+        writer.tick(k, tick_ns(k, te), s['q'][k], s['x_d'][k], s['f_e'][k], s['f_d'][k])
