@@ -67,6 +67,8 @@ setup(
             'trajectory = puma_force_ros.nodes.trajectory_node:main',
             'controller = puma_force_ros.nodes.controller_node:main',
             'recorder = puma_force_ros.nodes.recorder_node:main',
+            'visualization = puma_force_ros.nodes.visualization_node:main',
+            'urdf = puma_force_ros.core.urdf:main',
             'bringup = puma_force_ros.bringup:main',
             'simulate = puma_force_ros.simulate:main',
             'replay = puma_force_ros.replay:main',

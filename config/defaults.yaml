@@ -167,3 +167,14 @@ recorder:
     discovery_period_s: 0.5
     # JSON object {node: {parameter: value}} of every node of the run, stored in the log (the launcher fills it; without it a log cannot be turned back into a scenario).
     run_metadata_json: ''
+
+visualization:
+  ros__parameters:
+    # Marker frames per second of simulated time [Hz].
+    rate_hz: 30.0
+    # Length of the force arrows per newton [m/N].
+    force_scale_m_per_n: 0.005
+    # Half the side of the drawn surface patch, centred on the first X [m].
+    surface_half_size_m: 0.35
+    # Tool point mass written into the robot description [kg].
+    tool_mass_kg: 2.0

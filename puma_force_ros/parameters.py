@@ -39,7 +39,7 @@ __all__ = [
 ]
 
 SHARED = '/**'
-NODE_NAMES = ('plant', 'ft_sensor', 'trajectory', 'controller', 'recorder')
+NODE_NAMES = ('plant', 'ft_sensor', 'trajectory', 'controller', 'recorder', 'visualization')
 
 
 @dataclass(frozen=True)
@@ -286,6 +286,19 @@ _RECORDER_SPECS = (
        '(the launcher fills it; without it a log cannot be turned back into a scenario).'),
 )
 
+# The 3D view (nodes/visualization_node.py): listens only, never part of the loop.
+_VISUALIZATION_SPECS = (
+    _p('rate_hz', 30.0, 'Marker frames per second of simulated time [Hz].', low=0.1,
+       high=1000.0),
+    _p('force_scale_m_per_n', 0.005, 'Length of the force arrows per newton [m/N].',
+       low=0.0, high=1.0),
+    _p('surface_half_size_m', 0.35,
+       'Half the side of the drawn surface patch, centred on the first X [m].', low=1e-3,
+       high=10.0),
+    _p('tool_mass_kg', 2.0, 'Tool point mass written into the robot description [kg].',
+       low=0.0, high=100.0),
+)
+
 SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
     SHARED: _SHARED_SPECS,
     'plant': _PLANT_SPECS,
@@ -293,6 +306,7 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
     'trajectory': _TRAJECTORY_SPECS,
     'controller': _CONTROLLER_SPECS,
     'recorder': _RECORDER_SPECS,
+    'visualization': _VISUALIZATION_SPECS,
 }
 
 

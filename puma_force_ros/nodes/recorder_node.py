@@ -76,6 +76,7 @@ from puma_force_ros.io.mcap_log import McapLogWriter
 from puma_force_ros.io.msgdefs import message_definition
 from puma_force_ros.io.offline import PUBLISHER_DEPTH, message_class, run_metadata
 from puma_force_ros.io.qos import qos_yaml
+from puma_force_ros.io.view_log import JointStateTf
 from puma_force_ros.nodes.node_parameters import take_queued
 from puma_force_ros.parameters import node_specs
 
@@ -206,6 +207,8 @@ class RecorderNode(Node):
             metadata=run_metadata(scenario, parameters),
         )
         self._skipped: set[str] = set()
+        # /tf and /tf_static of the arm, from /joint_states (no TF is published live).
+        self._tf = JointStateTf(self._log) if self._wanted('/tf') else None
         self._closed = False
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._flush_timer = self.create_timer(
@@ -326,6 +329,8 @@ class RecorderNode(Node):
         stamp = entry.stamp(data) if entry.stamp is not None else None
         self._log.write(entry.name, data, received, received if stamp is None else stamp)
         entry.count += 1
+        if self._tf is not None and entry.name == '/joint_states':
+            self._tf(data, received)
 
     def _drain(self, entry: _Topic, limit: int | None) -> int:
         """Take queued messages of one topic directly (no executor round trip)."""

@@ -1,0 +1,214 @@
+"""The visualisation node: a 3D view of the run, off the control loop.
+
+Topics
+------
+Subscribes (plain volatile QoS, reliable, keep last 50: it only listens, so a slow viewer
+never holds a lockstep tick back; a late one just misses frames) to ``/joint_states``,
+``/contact/wrench``, ``/reference/trajectory`` and ``/reference/wrench``.
+
+Publishes
+
+- ``/visualization/markers`` (visualization_msgs/MarkerArray, base_link): at ``rate_hz`` of
+  simulated time, on the ticks `puma_force_ros.core.visual.is_frame_tick` selects, once the
+  four inputs of that tick have arrived: the arm from the model's link frames, the surface
+  patch, the desired and travelled paths, F_e and F_d arrows and the contact point (see
+  `puma_force_ros.nodes.visual_conversions`);
+- ``/robot_description`` (std_msgs/String, transient local, depth 1): the URDF of
+  `puma_force_ros.core.urdf`, once at start-up;
+- ``/diagnostics`` (1 Hz wall).
+
+No TF is published live (tf2_msgs has no PyPI wheel); the recorder writes /tf and /tf_static
+into the log from /joint_states (`puma_force_ros.io.view_log.JointStateTf`).
+
+Parameters
+----------
+The shared ones (it reads ``control_period_s`` and the ``environment.*`` surface) and
+``rate_hz``, ``force_scale_m_per_n``, ``surface_half_size_m``, ``tool_mass_kg`` (see
+config/defaults.yaml).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from geometry_msgs.msg import WrenchStamped
+import numpy as np
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+from visualization_msgs.msg import MarkerArray
+
+from puma_force_ros.core.scenario import build_surface
+from puma_force_ros.core.urdf import robot_description
+from puma_force_ros.core.visual import is_frame_tick
+from puma_force_ros.io.view_log import (
+    MARKERS_TOPIC,
+    ROBOT_DESCRIPTION_TOPIC,
+    ViewSettings,
+    ViewState,
+)
+from puma_force_ros.nodes.conversions import (
+    MessageRejectedError,
+    joint_state_arrays,
+    stamp_ns,
+    tick_index,
+    tick_ns,
+    wrench_force,
+)
+from puma_force_ros.nodes.node_parameters import (
+    Health,
+    NodeParameters,
+    Rejections,
+    run_node,
+    use_sim_time_by_default,
+)
+from puma_force_ros.nodes.visual_conversions import robot_description_msg
+
+__all__ = ['LISTEN_QOS', 'VisualizationNode', 'main']
+
+#: What the node listens with: volatile, so it asks nothing of the loop's history.
+LISTEN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+
+#: The latched description, as robot_state_publisher offers it.
+DESCRIPTION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+#: Frame ticks waiting for their inputs beyond this many are dropped (oldest first).
+MAX_PENDING = 64
+
+_INPUTS = ('q', 'f_e', 'x_d', 'f_d')
+
+
+class VisualizationNode(Node):
+    """Markers of the arm, the surface, the paths and the forces (see the module docstring)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('visualization', **kwargs)
+        use_sim_time_by_default(self)
+        self.params = NodeParameters(self, 'visualization')
+        v = self.params.values
+        self._te = v['control_period_s']
+        self._rate_hz = v['rate_hz']
+        self.state = ViewState(build_surface(v), ViewSettings(
+            rate_hz=v['rate_hz'], force_scale_m_per_n=v['force_scale_m_per_n'],
+            surface_half_size_m=v['surface_half_size_m'], tool_mass_kg=v['tool_mass_kg']))
+        self.rejections = Rejections(self)
+        self.frames = 0
+        self.dropped = 0
+        self._pending: dict[int, dict[str, np.ndarray]] = {}
+        self._last_frame = -1
+        self.markers = self.create_publisher(MarkerArray, MARKERS_TOPIC, 10)
+        self.description = self.create_publisher(String, ROBOT_DESCRIPTION_TOPIC,
+                                                 DESCRIPTION_QOS)
+        self.description.publish(robot_description_msg(robot_description(v['tool_mass_kg'])))
+        self.inputs = [
+            self.create_subscription(JointState, '/joint_states', self.on_joint_state,
+                                     LISTEN_QOS),
+            self.create_subscription(WrenchStamped, '/contact/wrench', self.on_contact_wrench,
+                                     LISTEN_QOS),
+            self.create_subscription(MultiDOFJointTrajectory, '/reference/trajectory',
+                                     self.on_trajectory, LISTEN_QOS),
+            self.create_subscription(WrenchStamped, '/reference/wrench',
+                                     self.on_desired_wrench, LISTEN_QOS),
+        ]
+        self.health = Health(self, 'visualization', self._health_values)
+
+    # ------------------------------------------------------------------ inputs
+
+    def _frame_tick(self, topic: str, msg: Any) -> int | None:
+        """Tick of a message when it belongs to a frame still to draw, else None."""
+        try:
+            k = tick_index(stamp_ns(msg), self._te)
+        except MessageRejectedError as exc:
+            self.rejections(topic, exc)
+            return None
+        if k <= self._last_frame or not is_frame_tick(k, self._te, self._rate_hz):
+            return None
+        return k
+
+    def _store(self, k: int, name: str, value: np.ndarray) -> None:
+        entry = self._pending.setdefault(k, {})
+        entry[name] = value
+        if len(entry) == len(_INPUTS):
+            del self._pending[k]
+            self._draw(k, entry)
+        elif len(self._pending) > MAX_PENDING:
+            del self._pending[min(self._pending)]
+            self.dropped += 1
+
+    def on_joint_state(self, msg: JointState) -> None:
+        """Keep q of a frame tick."""
+        k = self._frame_tick('/joint_states', msg)
+        if k is None:
+            return
+        try:
+            q = joint_state_arrays(msg)[0]
+        except MessageRejectedError as exc:
+            self.rejections('/joint_states', exc)
+            return
+        self._store(k, 'q', q)
+
+    def on_contact_wrench(self, msg: WrenchStamped) -> None:
+        """Keep F_e of a frame tick."""
+        self._on_wrench('/contact/wrench', 'f_e', msg)
+
+    def on_desired_wrench(self, msg: WrenchStamped) -> None:
+        """Keep F_d of a frame tick."""
+        self._on_wrench('/reference/wrench', 'f_d', msg)
+
+    def _on_wrench(self, topic: str, name: str, msg: WrenchStamped) -> None:
+        k = self._frame_tick(topic, msg)
+        if k is None:
+            return
+        try:
+            force = wrench_force(msg)
+        except MessageRejectedError as exc:
+            self.rejections(topic, exc)
+            return
+        self._store(k, name, force)
+
+    def on_trajectory(self, msg: MultiDOFJointTrajectory) -> None:
+        """Keep X_d of a frame tick."""
+        k = self._frame_tick('/reference/trajectory', msg)
+        if k is None or not msg.points or not msg.points[0].transforms:
+            return
+        p = msg.points[0].transforms[0].translation
+        x_d = np.array([p.x, p.y, p.z])
+        if not np.all(np.isfinite(x_d)):
+            self.rejections('/reference/trajectory',
+                            MessageRejectedError('non_finite', f'X_d = {x_d} is not finite.'))
+            return
+        self._store(k, 'x_d', x_d)
+
+    # ------------------------------------------------------------------ output
+
+    def _draw(self, k: int, entry: dict[str, np.ndarray]) -> None:
+        # Frames completed out of order: never draw one older than the last drawn.
+        if k <= self._last_frame:
+            return
+        self._last_frame = k
+        for old in [t for t in self._pending if t < k]:
+            del self._pending[old]
+            self.dropped += 1
+        ns = tick_ns(k, self._te)
+        self.markers.publish(self.state.frame_msg(ns, entry['q'], entry['x_d'], entry['f_e'],
+                                                  entry['f_d']))
+        self.frames += 1
+
+    def _health_values(self) -> dict[str, object]:
+        return {'frames': self.frames, 'dropped_frames': self.dropped,
+                **self.rejections.values()}
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``visualization``."""
+    return run_node(VisualizationNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

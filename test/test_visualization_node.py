@@ -1,0 +1,152 @@
+"""The visualisation node beside a lockstep graph: the loop is unchanged, the view is the model.
+
+One process, one executor (like test_graph_lockstep.py): the four graph nodes, the
+visualisation node, the recorder and a probe. The loop's samples must still equal the offline
+run exactly; every marker frame the node draws must show the model at that tick; the recorded
+log must carry /tf for every tick, /tf_static, the robot description and the frames.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from ros_helpers import spin_until
+from test_graph_lockstep import Probe, build_graph, overrides, scenario_dicts
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
+
+
+class MarkerProbe:
+    """Records the view's MarkerArray frames and the robot description."""
+
+    def __init__(self, context: Any) -> None:
+        import rclpy
+        from std_msgs.msg import String
+        from visualization_msgs.msg import MarkerArray
+
+        from puma_force_ros.nodes.visualization_node import DESCRIPTION_QOS
+
+        self.node = rclpy.create_node('marker_probe', context=context)
+        self.frames: list[Any] = []
+        self.descriptions: list[str] = []
+        self.node.create_subscription(MarkerArray, '/visualization/markers',
+                                      self.frames.append, 100)
+        self.node.create_subscription(String, '/robot_description',
+                                      lambda m: self.descriptions.append(m.data),
+                                      DESCRIPTION_QOS)
+
+
+@pytest.mark.parametrize(('scenario', 'duration_s', 'kind'), [
+    ('wall_step', 0.4, 'neural'),
+    ('sine_surface', 0.4, 'classical'),
+])
+def test_visualization_beside_lockstep_graph(
+    ros_context: Any, executor: Any, tmp_path: Path, scenario: str, duration_s: float,
+    kind: str,
+) -> None:
+    import json
+
+    from rclpy.parameter import Parameter
+
+    from puma_force_ros.core.model import Puma3Arm
+    from puma_force_ros.core.scenario import build_scenario
+    from puma_force_ros.core.simulator import simulate
+    from puma_force_ros.core.urdf import robot_description
+    from puma_force_ros.core.visual import ArmGeometry, frame_ticks
+    from puma_force_ros.io.mcap_log import McapLogReader
+    from puma_force_ros.nodes import conversions as conv
+    from puma_force_ros.nodes.recorder_node import RecorderNode
+    from puma_force_ros.nodes.visual_conversions import marker_points
+    from puma_force_ros.nodes.visualization_node import VisualizationNode
+    from puma_force_ros.parameters import SCHEMA, SHARED
+
+    params = scenario_dicts(scenario, duration_s, kind)
+    offline = simulate(build_scenario(params))
+    n = len(offline.t)
+    te = params['plant']['control_period_s']
+    shared = {s.name: params['plant'][s.name] for s in SCHEMA[SHARED]}
+    view = VisualizationNode(context=ros_context, parameter_overrides=overrides(
+        {**shared, 'tool_mass_kg': params['plant']['tool_mass_kg']}))
+    probe = Probe(ros_context)
+    markers = MarkerProbe(ros_context)
+    path = tmp_path / 'run.mcap'
+    recorder = RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter('output_path', value=str(path)),
+        Parameter('scenario_name', value=scenario),
+        Parameter('discovery_period_s', value=0.05),
+        Parameter('run_metadata_json', value=json.dumps(params)),
+    ])
+    # Extra reliable readers of the plant's topics: the probe and the recorder (the view
+    # listens to /clock best effort through rclpy's time source; it is waited for below).
+    nodes = build_graph(ros_context, params, wait_for_subscribers=2)
+    plant = nodes[0]
+    for node in (*nodes[1:], view, probe.node, markers.node, recorder):
+        executor.add_node(node)
+    try:
+        spin_until(executor, lambda: (
+            recorder.publisher_count('/visualization/markers') >= 1
+            and recorder.publisher_count('/robot_description') >= 1
+            and markers.descriptions
+            and all(recorder.publisher_count(t) >= 1 for t in ('/reference/trajectory',
+                                                               '/reference/wrench'))
+            and all(sub.get_publisher_count() >= 1 for sub in view.inputs)
+        ), 30.0, message='the view, the recorder and the probes never matched')
+        executor.add_node(plant)
+        spin_until(executor, lambda: plant.started, 30.0, message='the graph never matched')
+        spin_until(executor, lambda: plant.done is not None, 60.0,
+                   message=lambda: f'plant stopped at tick {plant.tick} of {n}')
+        assert plant.done == 0 and plant.tick == n
+        spin_until(executor, lambda: all(probe.count(t) >= n for t in probe.messages), 10.0,
+                   message=lambda: str({t: probe.count(t) for t in probe.messages}))
+        expected = frame_ticks(n, te, 30.0)
+        spin_until(executor, lambda: view.frames >= len(expected) - 1
+                   and len(markers.frames) >= view.frames, 10.0,
+                   message=lambda: f'{view.frames} frames drawn of {len(expected)}')
+    finally:
+        for node in (*nodes, view, probe.node, markers.node, recorder):
+            executor.remove_node(node)
+        recorder.destroy_node()
+
+    # The loop: unchanged by the listener, sample for sample.
+    m = probe.messages
+
+    def close(actual: Any, desired: np.ndarray) -> None:
+        np.testing.assert_allclose(np.asarray(actual), desired, rtol=0, atol=1e-12)
+
+    close([conv.joint_state_arrays(msg)[0] for msg in m['/joint_states']], offline.q)
+    close([conv.wrench_force(msg) for msg in m['/contact/wrench']], offline.f_e)
+    close([conv.command_array(msg) for msg in m['/effort_controller/commands']], offline.tau)
+    for topic, field in conv.CONTROLLER_SIGNALS.items():
+        close([conv.vector3_array(msg) for msg in m[topic]], offline.signals[field])
+    for node in nodes:
+        assert node.rejections.counter.total == 0, node.get_name()
+
+    # The view: frames on the 30 Hz ticks, each the model at its tick.
+    assert markers.descriptions == [robot_description(params['plant']['tool_mass_kg'])]
+    assert view.rejections.counter.total == 0
+    arm = Puma3Arm()
+    drawn = []
+    for frame in markers.frames:
+        k = conv.tick_index(conv.stamp_ns(frame.markers[0]), te)
+        drawn.append(k)
+        points = marker_points(frame)
+        x = arm.fkine(offline.q[k])
+        close(points['arm'], ArmGeometry().skeleton(offline.q[k]))
+        close(points['arm'][-1], x)
+        close(points['contact_force'], [x, x + 0.005 * offline.f_e[k]])
+        close(points['desired_force'], [x, x + 0.005 * offline.f_d[k]])
+        close(points['desired_path'][-1], offline.x_d[k])
+    assert drawn == sorted(set(drawn)) and set(drawn) <= set(expected)
+    assert len(drawn) >= len(expected) - 1  # the very first may precede the matching
+
+    # The recorded log: TF of every tick, the static frames, the description, the frames.
+    with McapLogReader(path) as log:
+        counts = log.message_counts()
+        assert log.topics()['/tf'] == 'tf2_msgs/msg/TFMessage'
+        assert counts['/tf'] == counts['/joint_states'] == n
+        assert counts['/tf_static'] == 1
+        assert counts['/robot_description'] == 1
+        assert counts['/visualization/markers'] == len(markers.frames)
