@@ -173,7 +173,7 @@ visualization:
     # Marker frames per second of simulated time [Hz].
     rate_hz: 30.0
     # Length of the force arrows per newton [m/N].
-    force_scale_m_per_n: 0.005
+    force_scale_m_per_n: 0.02
     # Half the side of the drawn surface patch, centred on the first X [m].
     surface_half_size_m: 0.35
     # Tool point mass written into the robot description [kg].

@@ -290,7 +290,7 @@ _RECORDER_SPECS = (
 _VISUALIZATION_SPECS = (
     _p('rate_hz', 30.0, 'Marker frames per second of simulated time [Hz].', low=0.1,
        high=1000.0),
-    _p('force_scale_m_per_n', 0.005, 'Length of the force arrows per newton [m/N].',
+    _p('force_scale_m_per_n', 0.02, 'Length of the force arrows per newton [m/N].',
        low=0.0, high=1.0),
     _p('surface_half_size_m', 0.35,
        'Half the side of the drawn surface patch, centred on the first X [m].', low=1e-3,

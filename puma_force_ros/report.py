@@ -98,6 +98,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--out', metavar='DIR', type=Path, default=None,
                    help='write the figures (PNG) to DIR')
     p.add_argument('--json', action='store_true', help='print the metrics as JSON')
+    p.add_argument('--view', metavar='DIR', type=Path, default=None,
+                   help='draw 3D snapshots of the run from its markers into DIR '
+                   '(--times T1,T2,..; --gif for an animation; see puma_force_ros.view)')
+    p.add_argument('--times', default=None,
+                   help='with --view: snapshot times [s], e.g. 0,2,4 (default: start, middle, '
+                   'end)')
+    p.add_argument('--gif', action='store_true', help='with --view: also an animated GIF')
     return p
 
 
@@ -125,6 +132,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
 
         print(format_metrics_table(metrics))
+    if args.view is not None:
+        from puma_force_ros.view import parse_times, view
+
+        try:
+            times = parse_times(args.times) if args.times is not None else None
+            for written in view(paths, args.view, times, args.gif):
+                print(f'wrote {written}', file=sys.stderr)
+        except PumaForceError as exc:
+            print(f'error: {exc}', file=sys.stderr)
+            return 2
     if args.out is not None:
         try:
             from puma_force_ros.plots import plot_results

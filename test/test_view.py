@@ -228,7 +228,7 @@ def test_logged_markers_and_frames_equal_the_model(view_log: tuple[Path, Any],
     frames = messages['/visualization/markers']
     expected_ticks = frame_ticks(n, te, 30.0)
     assert len(frames) == len(expected_ticks) == 15
-    scale = 0.005
+    scale = 0.02
     for j, (_, msg) in enumerate(frames):
         stamps = {_stamp(m.header) for m in msg.markers}
         assert len(stamps) == 1

@@ -136,8 +136,8 @@ def test_visualization_beside_lockstep_graph(
         x = arm.fkine(offline.q[k])
         close(points['arm'], ArmGeometry().skeleton(offline.q[k]))
         close(points['arm'][-1], x)
-        close(points['contact_force'], [x, x + 0.005 * offline.f_e[k]])
-        close(points['desired_force'], [x, x + 0.005 * offline.f_d[k]])
+        close(points['contact_force'], [x, x + 0.02 * offline.f_e[k]])
+        close(points['desired_force'], [x, x + 0.02 * offline.f_d[k]])
         close(points['desired_path'][-1], offline.x_d[k])
     assert drawn == sorted(set(drawn)) and set(drawn) <= set(expected)
     assert len(drawn) >= len(expected) - 1  # the very first may precede the matching

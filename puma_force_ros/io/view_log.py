@@ -122,7 +122,7 @@ class ViewSettings:
         Tool mass written into the URDF [kg].
     """
 
-    def __init__(self, rate_hz: float = 30.0, force_scale_m_per_n: float = 0.005,
+    def __init__(self, rate_hz: float = 30.0, force_scale_m_per_n: float = 0.02,
                  surface_half_size_m: float = 0.35, tool_mass_kg: float = 2.0) -> None:
         if not rate_hz > 0.0:
             raise ValueError(f'rate_hz must be > 0, got {rate_hz!r}.')
