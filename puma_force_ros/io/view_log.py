@@ -71,6 +71,8 @@ VIEW_TOPICS = {
 }
 
 _NS = 1_000_000_000
+#: Grid cells per side of the drawn surface patch.
+SURFACE_DIVISIONS = 16
 #: QoS of the latched topics, as robot_state_publisher offers them.
 LATCHED_QOS = {'depth': 1, 'durability': 'transient_local'}
 
@@ -142,23 +144,24 @@ class ViewState:
         self.surface = surface
         self.settings = settings
         self.geometry = ArmGeometry()
-        self.mesh: np.ndarray | None = None
-        self.desired: list[np.ndarray] = []
-        self.travelled: list[np.ndarray] = []
+        self._frames: Any = None
 
     def frame_msg(self, ns: int, q: np.ndarray, x_d: np.ndarray, f_e: np.ndarray,
                   f_d: np.ndarray) -> Any:
-        """The MarkerArray of a frame at stamp ``ns`` [ns]; the paths grow by this frame."""
-        from puma_force_ros.nodes.visual_conversions import marker_array_msg
+        """The MarkerArray of a frame at stamp ``ns`` [ns]; the paths grow by this frame.
 
+        The same message object is returned (updated) every time: publish or serialize it
+        before asking for the next frame.
+        """
         frame = scene(self.geometry, self.surface, ns / _NS, q, x_d, f_e, f_d,
                       self.settings.force_scale_m_per_n)
-        if self.mesh is None:
-            self.mesh = surface_mesh(self.surface, frame.x, self.settings.surface_half_size_m)
-        self.desired.append(frame.x_d)
-        self.travelled.append(frame.x)
-        return marker_array_msg(ns, frame, self.mesh, np.array(self.desired),
-                                np.array(self.travelled))
+        if self._frames is None:
+            from puma_force_ros.nodes.visual_conversions import MarkerFrames
+
+            self._frames = MarkerFrames(surface_mesh(
+                self.surface, frame.x, self.settings.surface_half_size_m,
+                SURFACE_DIVISIONS))
+        return self._frames.frame(ns, frame)
 
 
 class JointStateTf:

@@ -16,8 +16,8 @@ namespace                 type          content
 ``contact_point``         SPHERE        the surface point nearest X (green in contact)
 ========================  ============  ==================================================
 
-`marker_points` reads the points of each namespace back, which is what ``report --view``
-draws.
+`MarkerFrames` builds the frames; `marker_points` reads the points of each namespace back,
+which is what ``report --view`` draws.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from puma_force_ros.nodes.conversions import BASE_FRAME, ns_to_stamp
 
 __all__ = [
     'MARKER_NAMESPACES',
-    'marker_array_msg',
+    'MarkerFrames',
     'marker_points',
     'robot_description_msg',
 ]
@@ -60,10 +60,8 @@ def _points(values: np.ndarray) -> list[Point]:
             for p in np.asarray(values, dtype=float).reshape(-1, 3)]
 
 
-def _marker(ns_stamp: int, ns: str, kind: int, points: np.ndarray,
-            rgba: Sequence[float], scale: Sequence[float]) -> Marker:
+def _marker(ns: str, kind: int, rgba: Sequence[float], scale: Sequence[float]) -> Marker:
     m = Marker()
-    m.header.stamp = ns_to_stamp(ns_stamp)
     m.header.frame_id = BASE_FRAME
     m.ns = ns
     m.id = 0
@@ -71,53 +69,84 @@ def _marker(ns_stamp: int, ns: str, kind: int, points: np.ndarray,
     m.action = Marker.ADD
     m.pose.orientation.w = 1.0
     m.scale.x, m.scale.y, m.scale.z = (float(s) for s in scale)
-    m.color = ColorRGBA(r=float(rgba[0]), g=float(rgba[1]), b=float(rgba[2]),
-                        a=float(rgba[3]))
-    m.points = _points(points)
+    _set_colour(m, rgba)
     return m
 
 
-def _strip(points: np.ndarray) -> np.ndarray:
-    """A line strip needs two points: repeat a single one."""
-    p = np.asarray(points, dtype=float).reshape(-1, 3)
-    return np.vstack([p, p]) if len(p) == 1 else p
+def _set_colour(m: Marker, rgba: Sequence[float]) -> None:
+    m.color = ColorRGBA(r=float(rgba[0]), g=float(rgba[1]), b=float(rgba[2]),
+                        a=float(rgba[3]))
 
 
-def marker_array_msg(ns: int, frame: Scene, surface_triangles: np.ndarray,
-                     desired_path: np.ndarray, travelled_path: np.ndarray) -> MarkerArray:
-    """The MarkerArray of one drawn frame.
+def _point(p: np.ndarray) -> Point:
+    return Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+
+
+class MarkerFrames:
+    """Builds the MarkerArray of successive frames, updating one message in place.
+
+    The surface mesh is converted once; each frame sets the stamps, the arm, the arrows and
+    the contact point, and appends one point to each path, so a frame costs the same at the
+    end of a run as at its start.
 
     Parameters
     ----------
-    ns : int
-        Stamp [ns], the tick's time.
-    frame : Scene
-        Arm, arrows and contact point of the tick.
     surface_triangles : np.ndarray
         (m, 3, 3) surface mesh [m] (`puma_force_ros.core.visual.surface_mesh`).
-    desired_path, travelled_path : np.ndarray
-        (p, 3) X_d and X at the frames drawn so far, this one included [m].
     """
-    contact = _IN_CONTACT if frame.in_contact else _GREY
-    markers = [
-        _marker(ns, 'arm', Marker.LINE_STRIP, frame.skeleton, _ORANGE, (0.04, 0.0, 0.0)),
-        _marker(ns, 'arm_joints', Marker.SPHERE_LIST, frame.skeleton[1:], _GREY,
-                (0.07, 0.07, 0.07)),
-        _marker(ns, 'surface', Marker.TRIANGLE_LIST, surface_triangles, _SURFACE,
-                (1.0, 1.0, 1.0)),
-        _marker(ns, 'desired_path', Marker.LINE_STRIP, _strip(desired_path), _DESIRED,
-                (0.004, 0.0, 0.0)),
-        _marker(ns, 'travelled_path', Marker.LINE_STRIP, _strip(travelled_path), _TRAVELLED,
-                (0.004, 0.0, 0.0)),
-        _marker(ns, 'contact_force', Marker.ARROW, frame.force_arrow, _FORCE,
-                (0.012, 0.024, 0.03)),
-        _marker(ns, 'desired_force', Marker.ARROW, frame.desired_force_arrow, _DESIRED_FORCE,
-                (0.006, 0.012, 0.02)),
-        _marker(ns, 'contact_point', Marker.SPHERE, np.zeros(0), contact, (0.025, 0.025, 0.025)),
-    ]
-    point = markers[-1].pose.position
-    point.x, point.y, point.z = (float(v) for v in frame.contact_point)
-    return MarkerArray(markers=markers)
+
+    def __init__(self, surface_triangles: np.ndarray) -> None:
+        self._arm = _marker('arm', Marker.LINE_STRIP, _ORANGE, (0.04, 0.0, 0.0))
+        self._joints = _marker('arm_joints', Marker.SPHERE_LIST, _GREY, (0.07, 0.07, 0.07))
+        surface = _marker('surface', Marker.TRIANGLE_LIST, _SURFACE, (1.0, 1.0, 1.0))
+        surface.points = _points(surface_triangles)
+        self._desired = _marker('desired_path', Marker.LINE_STRIP, _DESIRED, (0.004, 0.0, 0.0))
+        self._travelled = _marker('travelled_path', Marker.LINE_STRIP, _TRAVELLED,
+                                  (0.004, 0.0, 0.0))
+        self._force = _marker('contact_force', Marker.ARROW, _FORCE, (0.012, 0.024, 0.03))
+        self._desired_force = _marker('desired_force', Marker.ARROW, _DESIRED_FORCE,
+                                      (0.006, 0.012, 0.02))
+        self._contact = _marker('contact_point', Marker.SPHERE, _GREY, (0.025, 0.025, 0.025))
+        self.msg = MarkerArray(markers=[
+            self._arm, self._joints, surface, self._desired, self._travelled, self._force,
+            self._desired_force, self._contact,
+        ])
+        self.frames = 0
+
+    def _extend(self, path: Marker, p: np.ndarray) -> None:
+        # A line strip needs two points: the first frame repeats its point, the second
+        # replaces the repetition.
+        if self.frames == 0:
+            path.points = [_point(p), _point(p)]
+        elif self.frames == 1:
+            path.points[1] = _point(p)
+        else:
+            path.points.append(_point(p))
+
+    def frame(self, ns: int, frame: Scene) -> MarkerArray:
+        """The MarkerArray of the next frame, stamped ``ns`` [ns] (the same object each time).
+
+        Parameters
+        ----------
+        ns : int
+            Stamp [ns], the tick's time.
+        frame : Scene
+            Arm, arrows and contact point of the tick.
+        """
+        stamp = ns_to_stamp(ns)
+        for m in self.msg.markers:
+            m.header.stamp = stamp
+        self._arm.points = _points(frame.skeleton)
+        self._joints.points = _points(frame.skeleton[1:])
+        self._force.points = _points(frame.force_arrow)
+        self._desired_force.points = _points(frame.desired_force_arrow)
+        self._extend(self._desired, frame.x_d)
+        self._extend(self._travelled, frame.x)
+        position = self._contact.pose.position
+        position.x, position.y, position.z = (float(v) for v in frame.contact_point)
+        _set_colour(self._contact, _IN_CONTACT if frame.in_contact else _GREY)
+        self.frames += 1
+        return self.msg
 
 
 def marker_points(msg: Any) -> dict[str, np.ndarray]:

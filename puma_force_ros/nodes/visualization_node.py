@@ -17,6 +17,11 @@ Publishes
   `puma_force_ros.core.urdf`, once at start-up;
 - ``/diagnostics`` (1 Hz wall).
 
+The node keeps off the loop's costs: no parameter services (``start_parameter_services``
+defaults to False; pass True to have ``ros2 param`` see it), no /clock subscription (frames
+are keyed on the messages' stamps), and raw subscriptions that deserialize only the
+messages of a frame tick.
+
 No TF is published live (tf2_msgs has no PyPI wheel); the recorder writes /tf and /tf_static
 into the log from /joint_states (`puma_force_ros.io.view_log.JointStateTf`).
 
@@ -29,12 +34,14 @@ config/defaults.yaml).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -50,6 +57,7 @@ from puma_force_ros.io.view_log import (
     ViewState,
 )
 from puma_force_ros.nodes.conversions import (
+    TOPICS,
     MessageRejectedError,
     joint_state_arrays,
     stamp_ns,
@@ -58,12 +66,14 @@ from puma_force_ros.nodes.conversions import (
     wrench_force,
 )
 from puma_force_ros.nodes.node_parameters import (
+    QUEUED_BATCH,
     Health,
     NodeParameters,
     Rejections,
     run_node,
-    use_sim_time_by_default,
+    take_queued,
 )
+from puma_force_ros.nodes.recorder_node import stamp_reader
 from puma_force_ros.nodes.visual_conversions import robot_description_msg
 
 __all__ = ['LISTEN_QOS', 'VisualizationNode', 'main']
@@ -88,8 +98,12 @@ class VisualizationNode(Node):
     """Markers of the arm, the surface, the paths and the forces (see the module docstring)."""
 
     def __init__(self, **kwargs: Any) -> None:
+        # No parameter services and no /clock subscription by default: in a process shared
+        # with the loop, every entity costs each executor wake-up (rclpy rebuilds its wait
+        # set), and the view needs neither (its parameters are read once; it keys frames on
+        # the messages' stamps).
+        kwargs.setdefault('start_parameter_services', False)
         super().__init__('visualization', **kwargs)
-        use_sim_time_by_default(self)
         self.params = NodeParameters(self, 'visualization')
         v = self.params.values
         self._te = v['control_period_s']
@@ -106,19 +120,54 @@ class VisualizationNode(Node):
         self.description = self.create_publisher(String, ROBOT_DESCRIPTION_TOPIC,
                                                  DESCRIPTION_QOS)
         self.description.publish(robot_description_msg(robot_description(v['tool_mass_kg'])))
-        self.inputs = [
-            self.create_subscription(JointState, '/joint_states', self.on_joint_state,
-                                     LISTEN_QOS),
-            self.create_subscription(WrenchStamped, '/contact/wrench', self.on_contact_wrench,
-                                     LISTEN_QOS),
-            self.create_subscription(MultiDOFJointTrajectory, '/reference/trajectory',
-                                     self.on_trajectory, LISTEN_QOS),
-            self.create_subscription(WrenchStamped, '/reference/wrench',
-                                     self.on_desired_wrench, LISTEN_QOS),
-        ]
+        # Raw: the stamp is read from the CDR bytes, and only a frame tick's message is
+        # deserialized (one tick in 1 / (rate T_e)).
+        # Each wake-up also takes what is queued on the other inputs directly, so most
+        # messages cost no executor round trip of their own.
+        self._handlers: list[Callable[[bytes], None]] = []
+        self.inputs = []
+        for msg_type, topic, handler in (
+            (JointState, '/joint_states', self.on_joint_state),
+            (WrenchStamped, '/contact/wrench', self.on_contact_wrench),
+            (MultiDOFJointTrajectory, '/reference/trajectory', self.on_trajectory),
+            (WrenchStamped, '/reference/wrench', self.on_desired_wrench),
+        ):
+            self._handlers.append(self._raw_callback(topic, handler))
+            self.inputs.append(self.create_subscription(
+                msg_type, topic, self._woken(len(self._handlers) - 1), LISTEN_QOS, raw=True))
         self.health = Health(self, 'visualization', self._health_values)
 
     # ------------------------------------------------------------------ inputs
+
+    def _raw_callback(self, topic: str, handler: Callable[[Any], None]
+                      ) -> Callable[[bytes], None]:
+        msg_type = {'/joint_states': JointState, '/contact/wrench': WrenchStamped,
+                    '/reference/trajectory': MultiDOFJointTrajectory,
+                    '/reference/wrench': WrenchStamped}[topic]
+        read_stamp = stamp_reader(TOPICS[topic])
+
+        def callback(data: bytes) -> None:
+            ns = read_stamp(data) if read_stamp is not None else None
+            if ns is not None and not self._wanted(ns):
+                return
+            handler(deserialize_message(data, msg_type))
+
+        return callback
+
+    def _woken(self, index: int) -> Callable[[bytes], None]:
+        def callback(data: bytes) -> None:
+            self._handlers[index](data)
+            for subscription, handler in zip(self.inputs, self._handlers):
+                take_queued(subscription, lambda raw, _info, h=handler: h(raw), QUEUED_BATCH,
+                            raw=True)
+
+        return callback
+
+    def _wanted(self, ns: int) -> bool:
+        """Whether a stamp [ns] may be that of a frame still to draw (off-grid ones: yes,
+        so that they are counted as rejected)."""
+        k = round(ns / (self._te * 1e9))
+        return k > self._last_frame and is_frame_tick(k, self._te, self._rate_hz)
 
     def _frame_tick(self, topic: str, msg: Any) -> int | None:
         """Tick of a message when it belongs to a frame still to draw, else None."""
