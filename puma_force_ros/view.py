@@ -91,7 +91,14 @@ def read_frames(path: str | os.PathLike[str]) -> tuple[str, list[ViewFrame]]:
                     points[m.ns] = np.array([[p.x, p.y, p.z] for p in m.points],
                                             dtype=float).reshape(-1, 3)
                 colours[m.ns] = (m.color.r, m.color.g, m.color.b, m.color.a)
-            frames.append(ViewFrame(raw.publish_time_ns / _NS, points, colours))
+            # The markers' own stamp (simulated time): a recorder logs a MarkerArray, which
+            # has no header of its own, with the receive time as its publish time.
+            if msg.markers:
+                stamp = msg.markers[0].header.stamp
+                t_s = stamp.sec + stamp.nanosec / _NS
+            else:
+                t_s = raw.publish_time_ns / _NS
+            frames.append(ViewFrame(t_s, points, colours))
     if not frames:
         raise LogFileError(f'Log {path} holds no {_MARKERS_TOPIC} frame.')
     frames.sort(key=lambda f: f.t_s)

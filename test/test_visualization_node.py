@@ -150,3 +150,9 @@ def test_visualization_beside_lockstep_graph(
         assert counts['/tf_static'] == 1
         assert counts['/robot_description'] == 1
         assert counts['/visualization/markers'] == len(markers.frames)
+    # report --view reads the recorded frames on simulated time (the recorder logs them
+    # with the receive time: MarkerArray has no header of its own).
+    from puma_force_ros.view import read_frames
+
+    _, frames = read_frames(path)
+    assert [round(f.t_s / te) for f in frames] == drawn
