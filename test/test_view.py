@@ -67,6 +67,21 @@ def test_joint_tree_is_the_urdf_tree() -> None:
     assert names == [*MOVING_JOINTS, *FIXED_JOINTS]
 
 
+def test_joint_poses_are_the_joint_transforms() -> None:
+    from scipy.spatial.transform import Rotation
+
+    geometry = ArmGeometry()
+    rng = np.random.default_rng(8)
+    for q in [np.zeros(3), *rng.uniform(-2 * math.pi, 2 * math.pi, (50, 3))]:
+        for (p, c, t), (p2, c2, xyz, quat) in zip(geometry.joint_transforms(q),
+                                                  geometry.joint_poses(q), strict=True):
+            assert (p, c) == (p2, c2)
+            assert np.linalg.norm(quat) == pytest.approx(1.0, abs=1e-15)
+            np.testing.assert_allclose(Rotation.from_quat(quat).as_matrix(), t[:3, :3],
+                                       rtol=0, atol=1e-14)
+            np.testing.assert_array_equal(xyz, t[:3, 3])
+
+
 def test_joint_transforms_refuse_bad_input() -> None:
     with pytest.raises(ValueError, match='3 finite'):
         ArmGeometry().joint_transforms(np.array([0.0, math.nan, 0.0]))
@@ -294,7 +309,7 @@ def test_tf_bytes_round_trip_through_rosbags() -> None:
     store = get_typestore(Stores.ROS2_KILTED)
     q = np.array([0.2, -0.9, 1.4])
     transforms = ArmGeometry().joint_transforms(q)
-    data = tf_message_bytes(3_500_000_123, transforms)
+    data = tf_message_bytes(3_500_000_123, ArmGeometry().joint_poses(q))
     decoded = store.deserialize_cdr(data, 'tf2_msgs/msg/TFMessage')
     assert len(decoded.transforms) == len(transforms)
     for msg, (parent, child, t) in zip(decoded.transforms, transforms):

@@ -55,7 +55,9 @@ class ArmGeometry:
     def __init__(self) -> None:
         # Kinematics do not depend on the tool mass.
         self._chain = puma560.wrist_locked_chain(0.0)
-        self._wrist_lock = puma560.six_link_chain(0.0).links[3].transform(0.0)
+        wrist_link = puma560.six_link_chain(0.0).links[3]
+        self._wrist_lock = wrist_link.transform(0.0)
+        self._wrist_alpha = wrist_link.alpha_rad
         self._wrist_centre = puma560.wrist_centre_in_frame3()
         self._a2 = puma560.A_M[2]
 
@@ -80,6 +82,28 @@ class ArmGeometry:
                for (p, c), link, qi in zip(MOVING_JOINTS, self._chain.links, q)]
         out.append((*FIXED_JOINTS[0], self._wrist_lock.copy()))
         out.append((*FIXED_JOINTS[1], np.eye(4)))
+        return out
+
+    def joint_poses(self, q: np.ndarray
+                    ) -> list[tuple[str, str, tuple[float, float, float],
+                                    tuple[float, float, float, float]]]:
+        """Return ``(parent, child, translation, quaternion)`` of every joint, as TF has them.
+
+        The rotation of a modified-DH joint is ``RotX(alpha) RotZ(q)``, whose unit quaternion
+        (x, y, z, w) is ``(sa ct, -sa st, ca st, ca ct)`` with ``sa, ca = sin, cos(alpha/2)``
+        and ``st, ct = sin, cos(q/2)``; the translation is that of `joint_transforms` [m].
+        """
+        transforms = self.joint_transforms(q)
+        angles = [*(float(v) for v in np.asarray(q, dtype=float)), 0.0]
+        alphas = [link.alpha_rad for link in self._chain.links] + [self._wrist_alpha]
+        out = []
+        for (parent, child, t), alpha, theta in zip(transforms, alphas, angles):
+            sa, ca = math.sin(0.5 * alpha), math.cos(0.5 * alpha)
+            st, ct = math.sin(0.5 * theta), math.cos(0.5 * theta)
+            out.append((parent, child, (float(t[0, 3]), float(t[1, 3]), float(t[2, 3])),
+                        (sa * ct, -sa * st, ca * st, ca * ct)))
+        parent, child, _ = transforms[-1]
+        out.append((parent, child, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)))
         return out
 
     def link_frames(self, q: np.ndarray) -> dict[str, np.ndarray]:

@@ -32,7 +32,6 @@ from functools import cache
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from puma_force_ros.core.environment import Surface
 from puma_force_ros.core.urdf import robot_description
@@ -84,29 +83,34 @@ def _tf_encoder() -> Callable[[Any], bytes]:
     return serialize_dynamic(TF_TYPE, message_definition(TF_TYPE))[TF_TYPE]
 
 
-def _transform_dict(ns: int, parent: str, child: str, t: np.ndarray) -> dict[str, Any]:
-    x, y, z, w = Rotation.from_matrix(t[:3, :3]).as_quat()
+def _transform_dict(ns: int, parent: str, child: str, translation: tuple[float, ...],
+                    rotation: tuple[float, ...]) -> dict[str, Any]:
+    x, y, z, w = rotation
     return {
         'header': {'stamp': {'sec': ns // _NS, 'nanosec': ns % _NS}, 'frame_id': parent},
         'child_frame_id': child,
         'transform': {
-            'translation': {'x': float(t[0, 3]), 'y': float(t[1, 3]), 'z': float(t[2, 3])},
-            'rotation': {'x': float(x), 'y': float(y), 'z': float(z), 'w': float(w)},
+            'translation': {'x': translation[0], 'y': translation[1], 'z': translation[2]},
+            'rotation': {'x': x, 'y': y, 'z': z, 'w': w},
         },
     }
 
 
-def tf_message_bytes(ns: int, transforms: Iterable[tuple[str, str, np.ndarray]]) -> bytes:
+def tf_message_bytes(
+    ns: int,
+    transforms: Iterable[tuple[str, str, tuple[float, ...], tuple[float, ...]]],
+) -> bytes:
     """CDR bytes of a tf2_msgs/msg/TFMessage.
 
     Parameters
     ----------
     ns : int
         Stamp of every transform [ns].
-    transforms : iterable of (parent, child, T)
-        Frame names and the (4, 4) pose of the child in the parent [m].
+    transforms : iterable of (parent, child, translation, quaternion)
+        Frame names, the child's origin in the parent (x, y, z) [m] and its orientation as
+        a unit quaternion (x, y, z, w), e.g. `ArmGeometry.joint_poses`.
     """
-    return _tf_encoder()({'transforms': [_transform_dict(ns, p, c, t) for p, c, t in transforms]})
+    return _tf_encoder()({'transforms': [_transform_dict(ns, *t) for t in transforms]})
 
 
 class ViewSettings:
@@ -187,14 +191,14 @@ class JointStateTf:
             return
         self._log.add_topic(TF_STATIC_TOPIC, TF_TYPE, qos_yaml(LATCHED_QOS))
         self._log.add_topic(TF_TOPIC, TF_TYPE, qos_yaml({'depth': 100}))
-        fixed = self._geometry.joint_transforms(np.zeros(3))[3:]
+        fixed = self._geometry.joint_poses(np.zeros(3))[3:]
         self._log.write(TF_STATIC_TOPIC, tf_message_bytes(ns, fixed), ns, ns)
         self._static_written = True
 
     def write_q(self, ns: int, q: np.ndarray, log_time_ns: int | None = None) -> None:
         """Write the /tf of joint angles ``q`` (3,) [rad] stamped ``ns`` [ns]."""
         self.write_static(ns)
-        moving = self._geometry.joint_transforms(q)[:3]
+        moving = self._geometry.joint_poses(q)[:3]
         self._log.write(TF_TOPIC, tf_message_bytes(ns, moving),
                         ns if log_time_ns is None else log_time_ns, ns)
 
