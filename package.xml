@@ -33,6 +33,8 @@
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-pytest-timeout</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <!-- urdf_parser_py (a third-party reading of the generated URDF) -->
+  <test_depend>urdfdom_py</test_depend>
   <!-- rosbags and pymcap-cli (independent MCAP readers used by the tests) come from pip:
        the 'test' extra of setup.py. -->
 

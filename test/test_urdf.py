@@ -214,3 +214,26 @@ def test_cli_writes_the_description(tmp_path, capsys) -> None:
     assert capsys.readouterr().out == robot_description(2.0)
     assert main(['--tool-mass-kg', '-2']) == 2
     assert 'tool_mass_kg' in capsys.readouterr().err
+
+
+def test_urdf_parser_py_reads_the_description() -> None:
+    """A third-party URDF parser reads the same tree, limits and inertias."""
+    urdf = pytest.importorskip('urdf_parser_py.urdf')
+
+    robot = urdf.URDF.from_xml_string(robot_description(2.0).encode('utf-8'))
+    assert robot.name == 'puma560_wrist_locked'
+    assert robot.get_root() == 'base_link'
+    assert robot.get_chain('base_link', 'tool', links=False) == [
+        *JOINT_NAMES, 'wrist_lock', 'tool_mount']
+    joints = {j.name: j for j in robot.joints}
+    for name, (lower, upper) in zip(JOINT_NAMES, JOINT_LIMITS_RAD):
+        assert joints[name].type == 'revolute'
+        assert (joints[name].limit.lower, joints[name].limit.upper) == (lower, upper)
+        assert list(joints[name].axis) == [0.0, 0.0, 1.0]
+    links = {link.name: link for link in robot.links}
+    chain = puma560.wrist_locked_chain(2.0)
+    inertia = links['link_2'].inertial.inertia
+    np.testing.assert_array_equal(
+        [inertia.ixx, inertia.iyy, inertia.izz, inertia.ixy, inertia.ixz, inertia.iyz],
+        [*np.diag(chain.links[1].inertia_kg_m2), 0.0, 0.0, 0.0])
+    assert links['tool'].inertial.mass == 2.0
