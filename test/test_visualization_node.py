@@ -156,3 +156,48 @@ def test_visualization_beside_lockstep_graph(
 
     _, frames = read_frames(path)
     assert [round(f.t_s / te) for f in frames] == drawn
+
+
+def test_frames_need_all_four_inputs_of_a_frame_tick(ros_context: Any) -> None:
+    """Inputs come in any order; a frame is drawn once all four of a frame tick are in,
+    never for an older tick than the last drawn; bad stamps are counted, not drawn."""
+    from puma_force_ros.core.reference import ReferenceSample
+    from puma_force_ros.core.visual import frame_ticks
+    from puma_force_ros.nodes import conversions as conv
+    from puma_force_ros.nodes.visualization_node import VisualizationNode
+
+    view = VisualizationNode(context=ros_context)
+    try:
+        te = view.params.values['control_period_s']
+        published: list[Any] = []
+        view.markers.publish = published.append  # observe what would go out
+        q = np.array([0.1, -0.6, 1.3])
+        first, second, third = frame_ticks(30, te, 30.0)[:3]
+
+        def send(k: int, parts: str, ns: int | None = None) -> None:
+            ns = conv.tick_ns(k, te) if ns is None else ns
+            traj, f_d = conv.reference_msgs(ns, ReferenceSample(k * te, np.ones(3),
+                                                                np.zeros(3), np.zeros(3),
+                                                                np.array([5.0, 0, 0])))
+            for part in parts:
+                {'q': lambda: view.on_joint_state(conv.joint_state_msg(ns, q, np.zeros(3))),
+                 'e': lambda: view.on_contact_wrench(conv.wrench_msg(ns, np.array([4.0, 0, 0]))),
+                 't': lambda: view.on_trajectory(traj),
+                 'd': lambda: view.on_desired_wrench(f_d)}[part]()
+
+        send(second, 'tde')
+        send(first + 1, 'qtde')          # not a frame tick: ignored
+        assert published == []
+        send(second, 'q')                # the fourth input of the frame tick
+        assert len(published) == 1 and view.frames == 1
+        send(first, 'qtde')              # older than the last frame drawn: never drawn
+        assert view.frames == 1
+        send(third, 'qted', ns=conv.tick_ns(third, te) + 500_000)  # off the tick grid
+        assert view.frames == 1
+        assert view.rejections.counter.counts['off_grid_stamp'] == 4
+        send(third, 'dqet')
+        assert view.frames == 2
+        stamps = {conv.stamp_ns(m) for m in published[-1].markers}
+        assert stamps == {conv.tick_ns(third, te)}
+    finally:
+        view.destroy_node()

@@ -164,8 +164,8 @@ class VisualizationNode(Node):
         return callback
 
     def _wanted(self, ns: int) -> bool:
-        """Whether a stamp [ns] may be that of a frame still to draw (off-grid ones: yes,
-        so that they are counted as rejected)."""
+        """Whether a stamp [ns] may be that of a frame still to draw, judged by its nearest
+        tick (an off-grid stamp next to a frame tick is then rejected and counted)."""
         k = round(ns / (self._te * 1e9))
         return k > self._last_frame and is_frame_tick(k, self._te, self._rate_hz)
 
