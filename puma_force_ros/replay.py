@@ -56,7 +56,7 @@ import warnings
 
 import yaml
 
-from puma_force_ros.errors import PumaForceError
+from puma_force_ros.errors import MessageDefinitionError, PumaForceError
 from puma_force_ros.io.mcap_log import McapLogReader, RawMessage
 from puma_force_ros.io.offline import PUBLISHER_DEPTH, message_class
 
@@ -147,11 +147,23 @@ class Player:
                 f'No topic of {reader.path} matches {list(topics)}; its topics are '
                 f'{sorted(available)}.'
             )
+        # Topics of a type with no Python module here (the /tf and /tf_static a log carries
+        # for 3D viewers: tf2_msgs has no PyPI wheel) are left out, with a warning.
+        classes: dict[str, type] = {}
+        for topic, type_name in sorted(selected.items()):
+            try:
+                classes[topic] = message_class(type_name)
+            except MessageDefinitionError as exc:
+                node.get_logger().warning(f'not replaying {topic}: {exc}')
+        if not classes:
+            raise PumaForceError(
+                f'No topic of {reader.path} selected by {list(topics)} has an installed '
+                f'message type; its topics are {sorted(available)}.'
+            )
         metadata = reader.channel_metadata()
         self.publishers = {
-            topic: node.create_publisher(
-                message_class(type_name), topic, _qos_for(metadata.get(topic, {})))
-            for topic, type_name in sorted(selected.items())
+            topic: node.create_publisher(cls, topic, _qos_for(metadata.get(topic, {})))
+            for topic, cls in classes.items()
         }
         self._clock_pub = None
         if clock_rate_hz is not None:

@@ -201,3 +201,31 @@ def test_frames_need_all_four_inputs_of_a_frame_tick(ros_context: Any) -> None:
         assert stamps == {conv.tick_ns(third, te)}
     finally:
         view.destroy_node()
+
+
+def test_replay_leaves_out_the_tf_topics_it_cannot_build(ros_context: Any,
+                                                        tmp_path: Path) -> None:
+    """A log with /tf (tf2_msgs: no Python module here) still replays its other topics."""
+    import rclpy
+
+    from puma_force_ros.core.scenario import build_scenario
+    from puma_force_ros.core.simulator import simulate
+    from puma_force_ros.errors import PumaForceError
+    from puma_force_ros.io.mcap_log import McapLogReader
+    from puma_force_ros.io.offline import write_simulation_mcap
+    from puma_force_ros.replay import Player
+
+    params = scenario_dicts('wall_step', 0.05, 'neural')
+    path = tmp_path / 'view.mcap'
+    write_simulation_mcap(simulate(build_scenario(params)), path, parameters=params,
+                          view=True)
+    node = rclpy.create_node('replay_probe', context=ros_context)
+    try:
+        with McapLogReader(path) as reader:
+            player = Player(reader, node)
+            assert {'/tf', '/tf_static'} <= set(reader.topics())
+            assert set(player.publishers) == set(reader.topics()) - {'/tf', '/tf_static'}
+            with pytest.raises(PumaForceError, match='has an installed message type'):
+                Player(reader, node, topics=['/tf.*'])
+    finally:
+        node.destroy_node()
