@@ -103,7 +103,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--plot', metavar='DIR', type=Path, default=None,
                    help='write PNG figures of the run(s) to DIR')
     p.add_argument('--mcap', metavar='FILE', type=Path, default=None,
-                   help='also write the run as an MCAP log (single run only)')
+                   help='also write the run as an MCAP log, with its 3D view (robot '
+                   'description, TF, markers; single run only)')
     p.add_argument('--list', action='store_true', help='list the shipped scenarios')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
     return p
