@@ -20,6 +20,9 @@ What is written (see `puma_force_ros.io.mcap_log.McapLogWriter`):
 - per topic: the channel metadata ``offered_qos_profiles`` (of the publishers seen when it
   was subscribed; for a contract topic subscribed before its publisher appeared, the graph's
   reliable keep-last-1000 profile) and ``topic_type_hash``;
+- ``/tf`` and ``/tf_static`` (tf2_msgs/TFMessage, for 3D viewers) derived from each recorded
+  ``/joint_states`` (`puma_force_ros.io.view_log.JointStateTf`), when ``/tf`` matches
+  ``topics``: nothing publishes TF live;
 - metadata records ``scenario`` ({'name'}), ``parameters`` ({node: JSON of its parameters},
   from the ``run_metadata_json`` parameter) and ``version`` ({'puma_force_ros'}), written
   first so that a file cut short by a crash still holds them.
