@@ -21,6 +21,7 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
@@ -32,6 +33,8 @@
   <test_depend>python3-pytest-timeout</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-scipy</test_depend>
+  <!-- urdf_parser_py (a third-party reading of the generated URDF) -->
+  <test_depend>urdfdom_py</test_depend>
   <!-- rosbags and pymcap-cli (an independent MCAP reader and checker used by the tests)
        come from pip: the 'test' extra of setup.py. -->
 

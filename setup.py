@@ -31,6 +31,7 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'test.*']),
+    package_data={package_name: ['io/interfaces/*/msg/*']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -52,7 +53,8 @@ setup(
         # independent MCAP reader); rosbags also lets replay read rosbag2 directories of other
         # storage than MCAP.
         'test': ['pytest', 'pytest-timeout', 'hypothesis', 'scipy', 'rosbags', 'pymcap-cli',
-                 'ruff'],
+                 'ruff',
+                 'urdf-parser-py'],
         # Optional: coloured node prefixes in the launcher's output (plain text without it).
         'colour': ['rich'],
         # On a full ROS 2 install these come from the distribution; from PyPI they are the
@@ -66,6 +68,7 @@ setup(
             'ros-rosgraph-msgs',
             'ros-trajectory-msgs',
             'ros-diagnostic-msgs',
+            'ros-visualization-msgs',
         ],
     },
     zip_safe=True,
@@ -76,6 +79,7 @@ setup(
     entry_points={
         'console_scripts': [
             *_node_scripts(),
+            'urdf = puma_force_ros.core.urdf:main',
             'bringup = puma_force_ros.bringup:main',
             'simulate = puma_force_ros.simulate:main',
             'replay = puma_force_ros.replay:main',

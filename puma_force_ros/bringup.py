@@ -5,7 +5,8 @@
     python -m puma_force_ros.bringup --mode realtime --param control_period_s=0.001
     python -m puma_force_ros.bringup --list
 
-Every node (plant, ft_sensor, trajectory, controller and, unless ``--no-record``, recorder)
+Every node (plant, ft_sensor, trajectory, controller and, unless ``--no-record`` /
+``--no-view``, recorder and visualization)
 runs as its own process::
 
     python -m puma_force_ros.nodes.<x>_node --ros-args --params-file config/defaults.yaml \\
@@ -94,6 +95,8 @@ def _parser() -> argparse.ArgumentParser:
                      help='MCAP file to write (default: '
                           'runs/<YYYYmmdd-HHMMSS>_<scenario>_<controller>.mcap)')
     rec.add_argument('--no-record', action='store_true', help='do not start the recorder')
+    p.add_argument('--no-view', action='store_true',
+                   help='do not start the visualization node (3D markers, robot description)')
     p.add_argument('--run-dir', type=Path, default=Path('runs'), metavar='DIR',
                    help='folder of the default recording and the generated overrides file '
                         '(default: runs)')

@@ -148,16 +148,21 @@ class ControllerSignal:
 
 
 #: QoS classes of the topics: 'loop' (reliable, keep-last 1000, transient local: nothing of
-#: the control loop may be lost), 'diagnostics' (rclpy's default depth 10).
-QOS_CLASSES: tuple[str, ...] = ('loop', 'diagnostics')
+#: the control loop may be lost), 'diagnostics' (rclpy's default depth 10), 'view' (reliable,
+#: volatile, depth 10: frames for viewers), 'latched' (reliable, transient local, depth 1: one
+#: message a late joiner still gets, e.g. the robot description).
+QOS_CLASSES: tuple[str, ...] = ('loop', 'diagnostics', 'view', 'latched')
 
 NODES: tuple[NodeSpec, ...] = (
-    NodeSpec('plant', 'puma_force_ros.nodes.plant_node', 4, restartable=False),
-    NodeSpec('ft_sensor', 'puma_force_ros.nodes.ft_sensor_node', 1, restartable=True),
-    NodeSpec('trajectory', 'puma_force_ros.nodes.trajectory_node', 2, restartable=False),
-    NodeSpec('controller', 'puma_force_ros.nodes.controller_node', 3, restartable=False),
+    NodeSpec('plant', 'puma_force_ros.nodes.plant_node', 5, restartable=False),
+    NodeSpec('ft_sensor', 'puma_force_ros.nodes.ft_sensor_node', 2, restartable=True),
+    NodeSpec('trajectory', 'puma_force_ros.nodes.trajectory_node', 3, restartable=False),
+    NodeSpec('controller', 'puma_force_ros.nodes.controller_node', 4, restartable=False),
     # First, so that it sees the first tick; the plant (which drives the ticks) last.
     NodeSpec('recorder', 'puma_force_ros.nodes.recorder_node', 0, restartable=True,
+             in_loop=False),
+    # The 3D view: listens to the loop at its own rate, never part of it.
+    NodeSpec('visualization', 'puma_force_ros.nodes.visualization_node', 1, restartable=True,
              in_loop=False),
 )
 
@@ -214,6 +219,9 @@ TOPIC_SPECS: tuple[TopicSpec, ...] = (
     # The plant's run state (matched, stalled, complete, diverged), one message per change;
     # 'loop' QoS so that a subscriber that joins late still gets every state.
     TopicSpec('plant/status', 'diagnostic_msgs/msg/DiagnosticStatus', 'plant', False, 'loop'),
+    TopicSpec('visualization/markers', 'visualization_msgs/msg/MarkerArray', 'visualization',
+              False, 'view'),
+    TopicSpec('robot_description', 'std_msgs/msg/String', 'visualization', False, 'latched'),
 )
 
 

@@ -131,6 +131,7 @@ def write_simulation_mcap(
     compression: str = 'zstd',
     chunk_size: int = 1024 * 1024,
     overwrite: bool = True,
+    view: bool = False,
 ) -> str:
     """Write an offline run as the MCAP log a recorded graph run of it gives.
 
@@ -149,6 +150,9 @@ def write_simulation_mcap(
         Uncompressed chunk size [bytes].
     overwrite : bool
         Replace an existing file.
+    view : bool
+        Also write the 3D view (robot description, TF, markers; see
+        `puma_force_ros.io.view_log`).
 
     Returns
     -------
@@ -186,6 +190,10 @@ def write_simulation_mcap(
             effort = s['tau'][k - 1] if k else zeros
             for topic, msg in tick_messages(ns, values, effort):
                 log.write(topic, serialize_message(msg), ns, ns)
+        if view:
+            from puma_force_ros.io.view_log import write_view
+
+            write_view(log, result)
         return log.path
 
 

@@ -173,8 +173,10 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
     a = args
     files = [Path(f).resolve() for f in scenario_files(a.scenario)]
     base = load_parameter_files(files)
-    nodes = [n for n in START_ORDER
-             if graph.node(n).launched and not (a.no_record and n == 'recorder')]
+    left_out = {'recorder'} if a.no_record else set()
+    if getattr(a, 'no_view', False):
+        left_out.add('visualization')
+    nodes = [n for n in START_ORDER if graph.node(n).launched and n not in left_out]
     restartable = {n.strip() for n in a.restart.split(',') if n.strip()}
     bad = restartable - set(RESTARTABLE)
     if bad:
@@ -216,8 +218,12 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
         raise ConfigurationError(f'cannot create the run folder {str(run_dir)!r}: '
                                  f'{exc.strerror}.') from exc
     for n in NODE_NAMES:
-        if n != 'plant':
+        # The view reads sim time from the stamps it draws: no /clock subscription to serve.
+        if n not in ('plant', 'visualization'):
             overrides[n]['use_sim_time'] = True
+    # The robot description shows the tool the plant really carries.
+    overrides['visualization']['tool_mass_kg'] = parameters['plant']['tool_mass_kg']
+    parameters['visualization']['tool_mass_kg'] = parameters['plant']['tool_mass_kg']
     # Observers the plant waits for before tick 0 (nodes/plant_node.py), so that the
     # recording and the metrics hold the whole run.
     overrides['plant']['wait_for_subscribers'] = (

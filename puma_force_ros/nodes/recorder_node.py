@@ -20,6 +20,9 @@ What is written (see `puma_force_ros.io.mcap_log.McapLogWriter`):
 - per topic: the channel metadata ``offered_qos_profiles`` (of the publishers seen when it
   was subscribed; for a contract topic subscribed before its publisher appeared, the graph's
   reliable keep-last-1000 profile) and ``topic_type_hash``;
+- ``/tf`` and ``/tf_static`` (tf2_msgs/TFMessage, for 3D viewers) derived from each recorded
+  ``/joint_states`` (`puma_force_ros.io.view_log.JointStateTf`), when ``/tf`` matches
+  ``topics``: nothing publishes TF live;
 - metadata records ``scenario`` ({'name'}), ``parameters`` ({node: JSON of its parameters},
   from the ``run_metadata_json`` parameter) and ``version`` ({'puma_force_ros'}), written
   first so that a file cut short by a crash still holds them.
@@ -64,6 +67,7 @@ from puma_force_ros.io.mcap_log import McapLogWriter
 from puma_force_ros.io.msgdefs import message_definition
 from puma_force_ros.io.offline import PUBLISHER_DEPTH, message_class, run_metadata
 from puma_force_ros.io.qos import qos_yaml
+from puma_force_ros.io.view_log import JointStateTf
 from puma_force_ros.nodes.endpoints import take_queued
 from puma_force_ros.nodes.node_parameters import NodeParameters
 from puma_force_ros.nodes.runtime import run_node, steady_timer
@@ -186,6 +190,8 @@ class RecorderNode(Node):
             metadata=run_metadata(scenario, parameters),
         )
         self._skipped: set[str] = set()
+        # /tf and /tf_static of the arm, from /joint_states (no TF is published live).
+        self._tf = JointStateTf(self._log) if self._wanted('/tf') else None
         self._closed = False
         self._flush_timer = steady_timer(self, values['flush_period_s'], self._flush)
         self._discovery_timer = steady_timer(self, values['discovery_period_s'], self.discover)
@@ -289,6 +295,8 @@ class RecorderNode(Node):
         stamp = entry.stamp(data) if entry.stamp is not None else None
         self._log.write(entry.name, data, received, received if stamp is None else stamp)
         entry.count += 1
+        if self._tf is not None and entry.name == '/joint_states':
+            self._tf(data, received)
 
     def _drain(self, entry: _Topic, limit: int | None) -> int:
         """Take queued messages of one topic directly (no executor round trip)."""

@@ -1,0 +1,258 @@
+"""The visualisation node: a 3D view of the run, off the control loop.
+
+Topics
+------
+Subscribes (plain volatile QoS, reliable, keep last 50: it only listens, so a slow viewer
+never holds a lockstep tick back; a late one just misses frames) to ``/joint_states``,
+``/contact/wrench``, ``/reference/trajectory`` and ``/reference/wrench``.
+
+Publishes
+
+- ``/visualization/markers`` (visualization_msgs/MarkerArray, base_link): at ``rate_hz`` of
+  simulated time, on the ticks `puma_force_ros.core.visual.is_frame_tick` selects, once the
+  four inputs of that tick have arrived: the arm from the model's link frames, the surface
+  patch, the desired and travelled paths, F_e and F_d arrows and the contact point (see
+  `puma_force_ros.nodes.visual_conversions`);
+- ``/robot_description`` (std_msgs/String, transient local, depth 1): the URDF of
+  `puma_force_ros.core.urdf`, once at start-up;
+- ``/diagnostics`` (1 Hz wall).
+
+The node keeps off the loop's costs: no parameter services (``start_parameter_services``
+defaults to False; pass True to have ``ros2 param`` see it), no /clock subscription (frames
+are keyed on the messages' stamps), and raw subscriptions that deserialize only the
+messages of a frame tick.
+
+No TF is published live (tf2_msgs has no PyPI wheel); the recorder writes /tf and /tf_static
+into the log from /joint_states (`puma_force_ros.io.view_log.JointStateTf`).
+
+Parameters
+----------
+The shared ones (it reads ``control_period_s`` and the ``environment.*`` surface) and
+``rate_hz``, ``force_scale_m_per_n``, ``surface_half_size_m``, ``tool_mass_kg`` (see
+config/defaults.yaml).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from geometry_msgs.msg import WrenchStamped
+import numpy as np
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+from visualization_msgs.msg import MarkerArray
+
+from puma_force_ros.core.scenario import build_surface
+from puma_force_ros.core.urdf import robot_description
+from puma_force_ros.core.visual import is_frame_tick
+from puma_force_ros.io.view_log import (
+    MARKERS_TOPIC,
+    ROBOT_DESCRIPTION_TOPIC,
+    ViewSettings,
+    ViewState,
+)
+from puma_force_ros.nodes.conversions import (
+    TOPICS,
+    MessageRejectedError,
+    joint_state_arrays,
+    stamp_ns,
+    tick_index,
+    tick_ns,
+    wrench_force,
+)
+from puma_force_ros.nodes.endpoints import QUEUED_BATCH, take_queued
+from puma_force_ros.nodes.node_parameters import NodeParameters
+from puma_force_ros.nodes.recorder_node import stamp_reader
+from puma_force_ros.nodes.runtime import Health, Rejections, run_node
+from puma_force_ros.nodes.visual_conversions import robot_description_msg
+
+__all__ = ['LISTEN_QOS', 'VisualizationNode', 'main']
+
+#: What the node listens with: volatile, so it asks nothing of the loop's history.
+LISTEN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+
+#: The latched description, as robot_state_publisher offers it.
+DESCRIPTION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+#: Frame ticks waiting for their inputs beyond this many are dropped (oldest first).
+MAX_PENDING = 64
+
+_INPUTS = ('q', 'f_e', 'x_d', 'f_d')
+
+
+class VisualizationNode(Node):
+    """Markers of the arm, the surface, the paths and the forces (see the module docstring)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        # No parameter services and no /clock subscription by default: in a process shared
+        # with the loop, every entity costs each executor wake-up (rclpy rebuilds its wait
+        # set), and the view needs neither (its parameters are read once; it keys frames on
+        # the messages' stamps).
+        kwargs.setdefault('start_parameter_services', False)
+        super().__init__('visualization', **kwargs)
+        self.params = NodeParameters(self, 'visualization')
+        v = self.params.values
+        self._te = v['control_period_s']
+        self._rate_hz = v['rate_hz']
+        self.state = ViewState(build_surface(v), ViewSettings(
+            rate_hz=v['rate_hz'], force_scale_m_per_n=v['force_scale_m_per_n'],
+            surface_half_size_m=v['surface_half_size_m'], tool_mass_kg=v['tool_mass_kg']))
+        self.rejections = Rejections(self)
+        self.frames = 0
+        self.dropped = 0
+        self._pending: dict[int, dict[str, np.ndarray]] = {}
+        self._last_frame = -1
+        self.markers = self.create_publisher(MarkerArray, MARKERS_TOPIC, 10)
+        self.description = self.create_publisher(String, ROBOT_DESCRIPTION_TOPIC,
+                                                 DESCRIPTION_QOS)
+        self.description.publish(robot_description_msg(robot_description(v['tool_mass_kg'])))
+        # Raw: the stamp is read from the CDR bytes, and only a frame tick's message is
+        # deserialized (one tick in 1 / (rate T_e)).
+        # Each wake-up also takes what is queued on the other inputs directly, so most
+        # messages cost no executor round trip of their own.
+        self._handlers: list[Callable[[bytes], None]] = []
+        self.inputs = []
+        for msg_type, topic, handler in (
+            (JointState, '/joint_states', self.on_joint_state),
+            (WrenchStamped, '/contact/wrench', self.on_contact_wrench),
+            (MultiDOFJointTrajectory, '/reference/trajectory', self.on_trajectory),
+            (WrenchStamped, '/reference/wrench', self.on_desired_wrench),
+        ):
+            self._handlers.append(self._raw_callback(topic, handler))
+            self.inputs.append(self.create_subscription(
+                msg_type, topic, self._woken(len(self._handlers) - 1), LISTEN_QOS, raw=True))
+        self.health = Health(self, 'visualization', self._health_values)
+
+    # ------------------------------------------------------------------ inputs
+
+    def _raw_callback(self, topic: str, handler: Callable[[Any], None]
+                      ) -> Callable[[bytes], None]:
+        msg_type = {'/joint_states': JointState, '/contact/wrench': WrenchStamped,
+                    '/reference/trajectory': MultiDOFJointTrajectory,
+                    '/reference/wrench': WrenchStamped}[topic]
+        read_stamp = stamp_reader(TOPICS[topic])
+
+        def callback(data: bytes) -> None:
+            ns = read_stamp(data) if read_stamp is not None else None
+            if ns is not None and not self._wanted(ns):
+                return
+            handler(deserialize_message(data, msg_type))
+
+        return callback
+
+    def _woken(self, index: int) -> Callable[[bytes], None]:
+        def callback(data: bytes) -> None:
+            self._handlers[index](data)
+            for subscription, handler in zip(self.inputs, self._handlers):
+                take_queued(subscription, lambda raw, _info, h=handler: h(raw), QUEUED_BATCH,
+                            raw=True)
+
+        return callback
+
+    def _wanted(self, ns: int) -> bool:
+        """Whether a stamp [ns] may be that of a frame still to draw, judged by its nearest
+        tick (an off-grid stamp next to a frame tick is then rejected and counted)."""
+        k = round(ns / (self._te * 1e9))
+        return k > self._last_frame and is_frame_tick(k, self._te, self._rate_hz)
+
+    def _frame_tick(self, topic: str, msg: Any) -> int | None:
+        """Tick of a message when it belongs to a frame still to draw, else None."""
+        try:
+            k = tick_index(stamp_ns(msg), self._te)
+        except MessageRejectedError as exc:
+            self.rejections(topic, exc)
+            return None
+        if k <= self._last_frame or not is_frame_tick(k, self._te, self._rate_hz):
+            return None
+        return k
+
+    def _store(self, k: int, name: str, value: np.ndarray) -> None:
+        entry = self._pending.setdefault(k, {})
+        entry[name] = value
+        if len(entry) == len(_INPUTS):
+            del self._pending[k]
+            self._draw(k, entry)
+        elif len(self._pending) > MAX_PENDING:
+            del self._pending[min(self._pending)]
+            self.dropped += 1
+
+    def on_joint_state(self, msg: JointState) -> None:
+        """Keep q of a frame tick."""
+        k = self._frame_tick('/joint_states', msg)
+        if k is None:
+            return
+        try:
+            q = joint_state_arrays(msg)[0]
+        except MessageRejectedError as exc:
+            self.rejections('/joint_states', exc)
+            return
+        self._store(k, 'q', q)
+
+    def on_contact_wrench(self, msg: WrenchStamped) -> None:
+        """Keep F_e of a frame tick."""
+        self._on_wrench('/contact/wrench', 'f_e', msg)
+
+    def on_desired_wrench(self, msg: WrenchStamped) -> None:
+        """Keep F_d of a frame tick."""
+        self._on_wrench('/reference/wrench', 'f_d', msg)
+
+    def _on_wrench(self, topic: str, name: str, msg: WrenchStamped) -> None:
+        k = self._frame_tick(topic, msg)
+        if k is None:
+            return
+        try:
+            force = wrench_force(msg)
+        except MessageRejectedError as exc:
+            self.rejections(topic, exc)
+            return
+        self._store(k, name, force)
+
+    def on_trajectory(self, msg: MultiDOFJointTrajectory) -> None:
+        """Keep X_d of a frame tick."""
+        k = self._frame_tick('/reference/trajectory', msg)
+        if k is None or not msg.points or not msg.points[0].transforms:
+            return
+        p = msg.points[0].transforms[0].translation
+        x_d = np.array([p.x, p.y, p.z])
+        if not np.all(np.isfinite(x_d)):
+            self.rejections('/reference/trajectory',
+                            MessageRejectedError('non_finite', f'X_d = {x_d} is not finite.'))
+            return
+        self._store(k, 'x_d', x_d)
+
+    # ------------------------------------------------------------------ output
+
+    def _draw(self, k: int, entry: dict[str, np.ndarray]) -> None:
+        # Frames completed out of order: never draw one older than the last drawn.
+        if k <= self._last_frame:
+            return
+        self._last_frame = k
+        for old in [t for t in self._pending if t < k]:
+            del self._pending[old]
+            self.dropped += 1
+        ns = tick_ns(k, self._te)
+        self.markers.publish(self.state.frame_msg(ns, entry['q'], entry['x_d'], entry['f_e'],
+                                                  entry['f_d']))
+        self.frames += 1
+
+    def _health_values(self) -> dict[str, object]:
+        return {'frames': self.frames, 'dropped_frames': self.dropped,
+                **self.rejections.values()}
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``visualization``."""
+    return run_node(VisualizationNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
