@@ -32,6 +32,12 @@ import numpy as np
 from puma_force_ros.core.model import ArmParameters, Puma3Arm
 from puma_force_ros.core.network import NetworkConfig, NeuralCompensator
 from puma_force_ros.core.reference import ReferenceSample
+from puma_force_ros.core.stability import (
+    DEFAULT_CONTROL_PERIOD_S,
+    LoopStability,
+    SampledLoop,
+    sampled_loop_stability,
+)
 from puma_force_ros.errors import ConfigurationError, UnstableGainsError
 
 __all__ = [
@@ -106,11 +112,28 @@ class Gains:
         return self.kv / (self.md * self.ki)
 
 
-def check_routh(gains: Gains, stiffness_n_per_m: float) -> None:
+def check_routh(
+    gains: Gains,
+    stiffness_n_per_m: float,
+    control_period_s: float = DEFAULT_CONTROL_PERIOD_S,
+    *,
+    sampled: bool = True,
+) -> LoopStability | None:
     """Refuse gains that make eq. (26) unstable for the stiffness ``k_e`` [N/m].
 
-    Routh on m_d s^3 + k_v s^2 + k_p s + k_p k_i k_e: stable iff all positive and
-    k_v > m_d k_i k_e.
+    Two checks, both must pass:
+
+    1. Routh on m_d s^3 + k_v s^2 + k_p s + k_p k_i k_e: stable iff all positive and
+       k_v > m_d k_i k_e (the continuous loop);
+    2. unless ``sampled`` is False, the same perfectly compensated loop sampled with a
+       zero-order hold at T_e = ``control_period_s`` (``core.stability``), which the
+       continuous condition does not imply. Callers that know the plant (the scenario
+       build) check the loop with the payload-effective m_d on top of this.
+
+    Returns
+    -------
+    LoopStability or None
+        The sampled verdict (its ``margin`` is 1 - spectral radius), None if not checked.
 
     Raises
     ------
@@ -125,6 +148,17 @@ def check_routh(gains: Gains, stiffness_n_per_m: float) -> None:
             f'{gains.md * gains.ki * stiffness_n_per_m:.6g}; with these gains the stiffness '
             f'must stay below {limit:.6g} N/m. Lower k_i or m_d, or raise k_v.'
         )
+    if not sampled:
+        return None
+    verdict = sampled_loop_stability(SampledLoop(
+        gains.md, gains.kv, gains.kp, gains.ki, stiffness_n_per_m, control_period_s))
+    if not verdict.stable:
+        raise UnstableGainsError(
+            f'the gains pass Routh but the loop sampled at T_e = {control_period_s:g} s is '
+            f'unstable: {verdict.describe()}. Lower k_p, k_i or the bandwidth, or shorten '
+            f'the control period.'
+        )
+    return verdict
 
 
 @dataclass(frozen=True)

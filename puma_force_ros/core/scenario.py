@@ -34,7 +34,13 @@ from puma_force_ros.core.reference import (
     SurfaceSweepPath,
 )
 from puma_force_ros.core.sensor import FtSensorConfig
-from puma_force_ros.errors import ConfigurationError
+from puma_force_ros.core.stability import (
+    LoopStability,
+    SampledLoop,
+    normal_inertia_kg,
+    worst_stability,
+)
+from puma_force_ros.errors import ConfigurationError, UnstableGainsError
 
 __all__ = [
     'MetricsConfig',
@@ -47,7 +53,11 @@ __all__ = [
     'build_sensor_config',
     'build_surface',
     'check_period_ratio',
+    'check_scenario_stability',
 ]
+
+#: Points along the reference at which the sampled loop is checked (the inertia varies).
+STABILITY_SAMPLES = 12
 
 Params = Mapping[str, Any]
 
@@ -127,8 +137,41 @@ class Scenario:
         return tuple(sorted(t for t in times if t < self.duration_s))
 
     def with_controller(self, kind: str) -> Scenario:
-        """The same scenario run with another control law."""
+        """The same scenario run with another control law (not re-checked: see
+        ``check_scenario_stability``)."""
         return replace(self, controller=replace(self.controller, kind=kind))
+
+    def sampled_loops(self, command_delay_ticks: int = 0) -> list[SampledLoop]:
+        """The normal-direction sampled loop at points along X_d, for every stiffness.
+
+        The true and model inertias along the surface normal are evaluated at
+        ``STABILITY_SAMPLES`` instants of the reference (on the true arm and on the
+        controller's model); the feed-forward, sensor low-pass and delay are the run's.
+        """
+        true_arm, model_arm = Puma3Arm(self.plant.arm), Puma3Arm(self.controller.model)
+        g, cfg, sensor = self.controller.gains, self.controller, self.sensor
+        loops = []
+        for t in np.linspace(0.0, self.duration_s, STABILITY_SAMPLES, endpoint=False):
+            x_d = self.reference.sample(float(t)).x_d
+            try:
+                q = true_arm.ikine(x_d)
+            except ValueError:
+                continue
+            n = self.environment.surface.normal_at(x_d)
+            lam = normal_inertia_kg(true_arm.inertia(q), true_arm.jacob0(q), n)
+            lam_hat = normal_inertia_kg(model_arm.inertia(q), model_arm.jacob0(q), n)
+            for k in set(self.environment.stiffness.values_n_per_m):
+                loops.append(SampledLoop(
+                    g.md, g.kv, g.kp, g.ki, float(k), self.control_period_s,
+                    model_inertia_kg=lam_hat, true_inertia_kg=lam,
+                    feedforward=cfg.feedforward, command_delay_ticks=command_delay_ticks,
+                    force_delay_ticks=sensor.delay_samples, force_lowpass_hz=sensor.lowpass_hz,
+                ))
+        return loops
+
+    def stability(self, command_delay_ticks: int = 0) -> LoopStability:
+        """The worst sampled-loop verdict along the run (see ``sampled_loops``)."""
+        return worst_stability(self.sampled_loops(command_delay_ticks))
 
 
 def check_period_ratio(control_period_s: float, plant_step_s: float) -> None:
@@ -139,6 +182,24 @@ def check_period_ratio(control_period_s: float, plant_step_s: float) -> None:
             f'control_period_s ({control_period_s} s) must be a whole multiple of '
             f'plant_step_s ({plant_step_s} s).'
         )
+
+
+def check_scenario_stability(scenario: Scenario, command_delay_ticks: int = 0) -> LoopStability:
+    """Refuse a scenario whose sampled loop (payload-effective m_d, ZOH at T_e) is unstable.
+
+    Raises
+    ------
+    UnstableGainsError
+        With the spectral radius, where it was found and what to change.
+    """
+    verdict = scenario.stability(command_delay_ticks)
+    if not verdict.stable:
+        raise UnstableGainsError(
+            f'scenario {scenario.name!r} ({scenario.controller.kind}): the {verdict.describe()}. '
+            f'The continuous Routh check does not see this; lower k_p / k_i, or design the '
+            f'gains for the payload-effective m_d (see the *_tuned scenarios).'
+        )
+    return verdict
 
 
 def build_surface(params: Params) -> Surface:
@@ -241,7 +302,7 @@ def build_controller_config(params: Params) -> ControllerConfig:
     gains = Gains(
         params['gains.md'], params['gains.kv'], params['gains.kp'], params['gains.ki']
     )
-    check_routh(gains, max(params['environment.stiffness_n_per_m']))
+    check_routh(gains, max(params['environment.stiffness_n_per_m']), params['control_period_s'])
     network = NetworkConfig(
         hidden_units=params['network.hidden_units'],
         learning_rate=params['network.learning_rate'],
@@ -315,4 +376,5 @@ def build_scenario(node_params: Mapping[str, Params]) -> Scenario:
         metrics=build_metrics_config(plant_p),
     )
     scenario.initial_joint_positions()  # refuses an unreachable start now, not mid-run
+    check_scenario_stability(scenario)
     return scenario

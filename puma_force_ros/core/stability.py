@@ -1,0 +1,258 @@
+"""Stability of the sampled force loop that actually runs (not only the continuous eq. 26).
+
+The Routh condition k_v > m_d k_i k_e holds for the continuous, perfectly compensated loop
+m_d s^3 + k_v s^2 + k_p s + k_p k_i k_e. The loop that runs differs in four ways, each
+modelled here along the contact normal n (one axis; the other directions do not couple at
+linear order):
+
+- the command is computed once per T_e and held (zero-order hold);
+- the force term uses the measured force F_m (sensor low-pass and delay, if any), while the
+  true spring k_e acts continuously inside the tick;
+- the command may reach the plant one tick late (``command_delay_ticks``; realtime mode);
+- the controller's model has the wrong payload: the true task-space inertia along n,
+  Lambda = 1 / (n^T J M^-1 J^T n) [kg], differs from the model's Lambda^, so the loop
+  behaves as if m_d were m_d Lambda / Lambda^ (the payload-effective m_d).
+
+Per tick k (deviations from the equilibrium, so F_d = 0 and X_d = 0):
+
+    F_m,k = measured k_e x (low-pass, delay)
+    dX_k  = dX_k-1 - k_i T_e F_m,k                        (eq. 15, updated before use)
+    U_k   = k_p (dX_k - x_k) - k_v xdot_k                  (eq. 10)
+    W_k   = Lambda^ U_k / m_d + (F_m,k if fed forward)     (task force, eqs. 9 / 31)
+    Lambda xddot + k_e x = W_(k - delay)   over [t_k, t_k+1], solved exactly.
+
+With ``model_inertia_kg=None`` the plant is the ideal compensated one, xddot = U_k / m_d
+(eq. 26 sampled with a ZOH): what the controller alone can promise. The one-tick map
+z_k+1 = A z_k is formed from the step applied to the unit states; the loop is stable iff
+its spectral radius is < 1, and ``1 - radius`` is the margin printed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+from puma_force_ros.errors import ConfigurationError
+
+__all__ = [
+    'DEFAULT_CONTROL_PERIOD_S',
+    'LoopStability',
+    'SampledLoop',
+    'normal_inertia_kg',
+    'sampled_loop_stability',
+    'worst_stability',
+]
+
+#: The paper's T_e [s]; used when a caller (a live gain change) does not know the period.
+DEFAULT_CONTROL_PERIOD_S = 0.005
+
+
+@dataclass(frozen=True)
+class SampledLoop:
+    """The sampled normal-direction loop.
+
+    Parameters
+    ----------
+    md, kv, kp, ki : float
+        Gains m_d [kg], k_v [N s/m], k_p [N/m], k_i [m/(N s)].
+    stiffness_n_per_m : float
+        k_e [N/m].
+    control_period_s : float
+        T_e [s].
+    model_inertia_kg, true_inertia_kg : float or None
+        Lambda^ and Lambda along the normal [kg]; None (both) = the ideal compensated plant.
+    feedforward : bool
+        Whether the measured force is added to the command (eq. 9; eq. 31 drops it).
+    command_delay_ticks : int
+        Whole ticks between computing a command and the plant applying it (0 or 1 usually).
+    force_delay_ticks : int
+        Sensor delay in ticks.
+    force_lowpass_hz : float
+        Sensor first-order low-pass cut-off [Hz]; 0 = none.
+    """
+
+    md: float
+    kv: float
+    kp: float
+    ki: float
+    stiffness_n_per_m: float
+    control_period_s: float = DEFAULT_CONTROL_PERIOD_S
+    model_inertia_kg: float | None = None
+    true_inertia_kg: float | None = None
+    feedforward: bool = True
+    command_delay_ticks: int = 0
+    force_delay_ticks: int = 0
+    force_lowpass_hz: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.control_period_s) and self.control_period_s > 0.0):
+            raise ConfigurationError(
+                f'control_period_s must be positive, got {self.control_period_s} s.'
+            )
+        if (self.model_inertia_kg is None) != (self.true_inertia_kg is None):
+            raise ConfigurationError(
+                'give both model_inertia_kg and true_inertia_kg (or neither for the ideal '
+                'compensated plant).'
+            )
+        for name in ('model_inertia_kg', 'true_inertia_kg'):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0.0):
+                raise ConfigurationError(f'{name} must be a positive mass [kg], got {value}.')
+        if self.stiffness_n_per_m < 0.0 or not math.isfinite(self.stiffness_n_per_m):
+            raise ConfigurationError(
+                f'stiffness_n_per_m must be >= 0, got {self.stiffness_n_per_m} N/m.'
+            )
+        if self.command_delay_ticks < 0 or self.force_delay_ticks < 0:
+            raise ConfigurationError('delays must be whole ticks >= 0.')
+
+    @property
+    def effective_md_kg(self) -> float:
+        """m_d Lambda / Lambda^ [kg]: the m_d the true arm behaves with."""
+        if self.model_inertia_kg is None or self.true_inertia_kg is None:
+            return self.md
+        return self.md * self.true_inertia_kg / self.model_inertia_kg
+
+    def _layout(self) -> tuple[int, int, int]:
+        lowpass = 1 if self.force_lowpass_hz > 0.0 else 0
+        return lowpass, int(self.force_delay_ticks), int(self.command_delay_ticks)
+
+    def state_size(self) -> int:
+        """Length of the state (x, xdot, dX, filter, force delay line, command delay line)."""
+        return 3 + sum(self._layout())
+
+    def step(self, z: np.ndarray) -> np.ndarray:
+        """One tick of the linear loop from the state ``z`` (see ``state_size``)."""
+        te, k = self.control_period_s, self.stiffness_n_per_m
+        lowpass, nf, nc = self._layout()
+        x, xd, dx = z[0], z[1], z[2]
+        out = np.zeros_like(z)
+        i = 3
+        f = k * x
+        if lowpass:
+            alpha = 1.0 - math.exp(-2.0 * math.pi * self.force_lowpass_hz * te)
+            f = z[i] + alpha * (f - z[i])
+            out[i] = f
+            i += 1
+        if nf:
+            line = z[i:i + nf]
+            out[i:i + nf - 1] = line[1:]
+            out[i + nf - 1] = f
+            f = line[0]
+            i += nf
+        dx = dx - self.ki * te * f
+        u = self.kp * (dx - x) - self.kv * xd
+        if self.model_inertia_kg is None:
+            w = u / self.md
+        else:
+            w = self.model_inertia_kg * u / self.md + (f if self.feedforward else 0.0)
+        if nc:
+            line = z[i:i + nc]
+            out[i:i + nc - 1] = line[1:]
+            out[i + nc - 1] = w
+            w = line[0]
+        out[0], out[1] = self._plant(x, xd, w)
+        out[2] = dx
+        return out
+
+    def _plant(self, x: float, xd: float, w: float) -> tuple[float, float]:
+        """(x, xdot) after one tick with W held [m, m/s]."""
+        te = self.control_period_s
+        if self.true_inertia_kg is None:  # ideal: xddot = w
+            return x + te * xd + 0.5 * te * te * w, xd + te * w
+        lam, k = self.true_inertia_kg, self.stiffness_n_per_m
+        if k == 0.0:
+            a = w / lam
+            return x + te * xd + 0.5 * te * te * a, xd + te * a
+        om = math.sqrt(k / lam)
+        c, s = math.cos(om * te), math.sin(om * te)
+        x_eq = w / k
+        return (x_eq + (x - x_eq) * c + xd * s / om,
+                -(x - x_eq) * om * s + xd * c)
+
+    def matrix(self) -> np.ndarray:
+        """The one-tick transition matrix A (n, n)."""
+        n = self.state_size()
+        eye = np.eye(n)
+        return np.column_stack([self.step(eye[:, j]) for j in range(n)])
+
+
+@dataclass(frozen=True)
+class LoopStability:
+    """Verdict on one sampled loop.
+
+    Attributes
+    ----------
+    stable : bool
+        Spectral radius < 1.
+    spectral_radius : float
+        max |eig(A)| [1].
+    margin : float
+        1 - spectral_radius [1] (negative: unstable).
+    routh_limit_n_per_m : float
+        k_v / (m_d k_i) with the nominal m_d [N/m].
+    effective_routh_limit_n_per_m : float
+        k_v / (m_d,eff k_i) with the payload-effective m_d [N/m].
+    loop : SampledLoop
+        What was analysed.
+    """
+
+    stable: bool
+    spectral_radius: float
+    margin: float
+    routh_limit_n_per_m: float
+    effective_routh_limit_n_per_m: float
+    loop: SampledLoop
+
+    def describe(self) -> str:
+        """One line: verdict, radius, margin, the conditions."""
+        lp = self.loop
+        verdict = 'stable' if self.stable else 'UNSTABLE'
+        return (
+            f'sampled loop {verdict}: spectral radius {self.spectral_radius:.4f} '
+            f'(margin {self.margin:+.4f}) at k_e = {lp.stiffness_n_per_m:g} N/m, '
+            f'T_e = {1000.0 * lp.control_period_s:g} ms, m_d,eff = {lp.effective_md_kg:.3g} kg, '
+            f'command delay {lp.command_delay_ticks} tick(s); Routh limit '
+            f'{self.routh_limit_n_per_m:.4g} N/m (nominal m_d), '
+            f'{self.effective_routh_limit_n_per_m:.4g} N/m (effective m_d)'
+        )
+
+
+def sampled_loop_stability(loop: SampledLoop) -> LoopStability:
+    """Spectral radius of the one-tick map of ``loop`` and the verdict."""
+    radius = float(np.max(np.abs(np.linalg.eigvals(loop.matrix()))))
+    return LoopStability(
+        stable=radius < 1.0,
+        spectral_radius=radius,
+        margin=1.0 - radius,
+        routh_limit_n_per_m=loop.kv / (loop.md * loop.ki),
+        effective_routh_limit_n_per_m=loop.kv / (loop.effective_md_kg * loop.ki),
+        loop=loop,
+    )
+
+
+def worst_stability(loops: Iterable[SampledLoop]) -> LoopStability:
+    """The verdict with the largest spectral radius over ``loops``."""
+    verdicts = [sampled_loop_stability(lp) for lp in loops]
+    if not verdicts:
+        raise ConfigurationError('worst_stability needs at least one loop.')
+    return max(verdicts, key=lambda v: v.spectral_radius)
+
+
+def normal_inertia_kg(inertia: np.ndarray, jacobian: np.ndarray, normal: np.ndarray) -> float:
+    """Task-space inertia along ``normal``: 1 / (n^T J M^-1 J^T n) [kg].
+
+    Parameters
+    ----------
+    inertia : ndarray, (3, 3)
+        Joint-space M(q) [kg m^2].
+    jacobian : ndarray, (3, 3)
+        J(q) [m/rad].
+    normal : ndarray, (3,)
+        Unit direction.
+    """
+    n = np.asarray(normal, dtype=float)
+    jt_n = jacobian.T @ n
+    return float(1.0 / (jt_n @ np.linalg.solve(inertia, jt_n)))
