@@ -15,12 +15,13 @@ same objects, so a lockstep graph run reproduces ``simulate`` sample for sample.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 
 import numpy as np
 
 from puma_force_ros.core.control import ForcePositionController
+from puma_force_ros.core.metrics import compute_metrics
 from puma_force_ros.core.plant import Plant
 from puma_force_ros.core.scenario import Scenario
 from puma_force_ros.core.sensor import FtSensorModel
@@ -53,9 +54,14 @@ SIGNALS: dict[str, tuple[tuple[int, ...], str]] = {
 }
 
 
-@dataclass
+@dataclass(init=False, eq=False)
 class SimulationResult:
     """Every signal of a run against time, sampled at the control ticks.
+
+    Built as ``SimulationResult(scenario, t, signals, saturations)``; each signal of
+    ``SIGNALS`` is a typed attribute, None when the run (e.g. a partial log) lacks it.
+    ``tau_command`` is the controller's torque, ``tau`` the one the plant applied
+    (saturated).
 
     Attributes
     ----------
@@ -63,24 +69,67 @@ class SimulationResult:
         What was run.
     t : ndarray, (N,)
         Tick times [s].
-    signals : dict of str to ndarray
-        (N, 3) or (N,) arrays named as in ``SIGNALS``; also reachable as attributes
-        (``result.f_e``). ``tau_command`` is the controller's torque, ``tau`` the one the
-        plant applied (saturated).
     saturations : int
         Ticks whose torque had to be clipped.
+    q, qd, tau, ... : ndarray or None
+        (N, 3) or (N,) arrays named, shaped and with the units of ``SIGNALS``.
     """
 
     scenario: Scenario
     t: np.ndarray
-    signals: dict[str, np.ndarray] = field(default_factory=dict)
-    saturations: int = 0
+    saturations: int
+    q: np.ndarray | None
+    qd: np.ndarray | None
+    tau: np.ndarray | None
+    tau_command: np.ndarray | None
+    x: np.ndarray | None
+    xd: np.ndarray | None
+    x_d: np.ndarray | None
+    xd_d: np.ndarray | None
+    xdd_d: np.ndarray | None
+    x_c: np.ndarray | None
+    dx: np.ndarray | None
+    f_e: np.ndarray | None
+    f_meas: np.ndarray | None
+    f_d: np.ndarray | None
+    force_error: np.ndarray | None
+    v: np.ndarray | None
+    phi: np.ndarray | None
+    weight_norms: np.ndarray | None
+    normal: np.ndarray | None
+    stiffness: np.ndarray | None
+    penetration: np.ndarray | None
 
-    def __getattr__(self, name: str) -> np.ndarray:
-        signals = self.__dict__.get('signals', {})
-        if name in signals:
-            return signals[name]
-        raise AttributeError(name)
+    def __init__(
+        self,
+        scenario: Scenario,
+        t: np.ndarray,
+        signals: Mapping[str, np.ndarray] | None = None,
+        saturations: int = 0,
+    ) -> None:
+        self.scenario = scenario
+        self.t = np.asarray(t, dtype=float)
+        self.saturations = int(saturations)
+        given = dict(signals or {})
+        unknown = sorted(set(given) - set(SIGNALS))
+        if unknown:
+            raise ValueError(f'unknown signals {unknown}; known: {list(SIGNALS)}.')
+        n = self.t.shape[0]
+        for name, (shape, _) in SIGNALS.items():
+            value = given.get(name)
+            if value is not None:
+                value = np.asarray(value)
+                if value.shape != (n, *shape):
+                    raise ValueError(
+                        f'signal {name!r} must have shape {(n, *shape)}, got {value.shape}.'
+                    )
+            setattr(self, name, value)
+
+    @property
+    def signals(self) -> dict[str, np.ndarray]:
+        """The signals present, by name, in ``SIGNALS`` order."""
+        return {name: getattr(self, name) for name in SIGNALS
+                if getattr(self, name) is not None}
 
     @property
     def controller_kind(self) -> str:
@@ -89,8 +138,6 @@ class SimulationResult:
 
     def metrics(self) -> dict[str, object]:
         """The run's metrics (see ``puma_force_ros.core.metrics``)."""
-        from puma_force_ros.core.metrics import compute_metrics
-
         return compute_metrics(self)
 
 
