@@ -53,8 +53,8 @@ plant:
     coulomb_friction_n_m: [0.0, 0.0, 0.0]
     # Gravity along -z of the base [m/s^2].
     gravity_m_per_s2: 9.81
-    # Saturation of each joint torque [N m].
-    torque_limit_n_m: [1000.0, 1000.0, 1000.0]
+    # Saturation of each joint torque [N m] (PUMA 560 maxima, Armstrong et al. 1986).
+    torque_limit_n_m: [97.6, 186.4, 89.4]
     # Initial wrist-centre position [m] (the arm starts at rest there).
     initial_position_m: [0.45, 0.04, 0.45]
     # Realtime: ticks without a command before the watchdog brakes; lockstep: none.
@@ -97,6 +97,8 @@ trajectory:
     path.sin_amplitude_m: [0.0, 0.15, 0.0]
     # ellipse: period T [s].
     path.period_s: 8.0
+    # ellipse: the angular speed ramps smoothly from 0 over this time [s] (0: the paper, full speed at t = 0 while the arm starts at rest).
+    path.ramp_s: 0.0
     # surface_sweep: start point A (y, z used) [m].
     path.start_m: [0.175, 0.3, 0.2]
     # surface_sweep: z of the end point B [m].

@@ -29,10 +29,12 @@ __all__ = [
     'SCHEMA',
     'SHARED',
     'ParameterSpec',
+    'apply_overrides',
     'config_dir',
     'flatten',
     'list_scenarios',
     'load_parameter_files',
+    'parse_override',
     'resolve_scenario_file',
     'scenario_parameters',
     'validate_node_parameters',
@@ -188,7 +190,8 @@ _PLANT_SPECS = (
     _p('coulomb_friction_n_m', [0.0, 0.0, 0.0], 'Coulomb friction per joint [N m].',
        length=3),
     _p('gravity_m_per_s2', 9.81, 'Gravity along -z of the base [m/s^2].', low=0.0, high=100.0),
-    _p('torque_limit_n_m', [1000.0, 1000.0, 1000.0], 'Saturation of each joint torque [N m].',
+    _p('torque_limit_n_m', [97.6, 186.4, 89.4],
+       'Saturation of each joint torque [N m] (PUMA 560 maxima, Armstrong et al. 1986).',
        length=3),
     _p('initial_position_m', [0.45, 0.04, 0.45],
        'Initial wrist-centre position [m] (the arm starts at rest there).', length=3),
@@ -226,6 +229,9 @@ _TRAJECTORY_SPECS = (
        length=3),
     _p('path.sin_amplitude_m', [0.0, 0.15, 0.0], 'ellipse: sine amplitude b [m].', length=3),
     _p('path.period_s', 8.0, 'ellipse: period T [s].', low=1e-3),
+    _p('path.ramp_s', 0.0,
+       'ellipse: the angular speed ramps smoothly from 0 over this time [s] (0: the paper, '
+       'full speed at t = 0 while the arm starts at rest).', low=0.0),
     _p('path.start_m', [0.175, 0.3, 0.2], 'surface_sweep: start point A (y, z used) [m].',
        length=3),
     _p('path.end_z_m', 0.5, 'surface_sweep: z of the end point B [m].'),
@@ -433,3 +439,61 @@ def scenario_files(name_or_path: str) -> list[Path]:
 def scenario_parameters(name_or_path: str) -> dict[str, dict[str, Any]]:
     """Every node's validated parameters for a scenario name or file."""
     return load_parameter_files(scenario_files(name_or_path))
+
+
+def parse_override(text: str) -> tuple[str | None, str, Any]:
+    """``[node:]name=value`` -> (node or None, name, YAML-parsed value).
+
+    The syntax of ``--param`` on the command line of ``simulate``, ``sweep`` and the
+    launcher.
+    """
+    if '=' not in text:
+        raise ConfigurationError(f'--param {text!r} must look like [node:]name=value.')
+    key, raw = text.split('=', 1)
+    node, _, name = key.rpartition(':')
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ''
+    except yaml.YAMLError as exc:
+        raise ConfigurationError(f'--param {text!r}: {raw!r} is not a YAML value.') from exc
+    node = node.strip() or None
+    if node is not None and node not in NODE_NAMES:
+        raise ConfigurationError(
+            f'--param {text!r} names unknown node {node!r}; known nodes: {list(NODE_NAMES)}.'
+        )
+    return node, name.strip(), value
+
+
+def apply_overrides(
+    node_params: Mapping[str, Mapping[str, Any]],
+    overrides: Iterable[str | tuple[str | None, str, Any]],
+) -> dict[str, dict[str, Any]]:
+    """Every node's parameters with ``[node:]name=value`` overrides applied and validated.
+
+    Without a node, a shared parameter changes on every node and any other parameter on
+    every node that declares it (an error if none does).
+
+    Parameters
+    ----------
+    node_params : mapping
+        {node: {name: value}}, e.g. from ``scenario_parameters``.
+    overrides : iterable
+        Strings ``[node:]name=value`` or already parsed (node, name, value) triples.
+    """
+    out = {n: dict(v) for n, v in node_params.items()}
+    shared_names = {s.name for s in _SHARED_SPECS}
+    for item in overrides:
+        node, name, value = parse_override(item) if isinstance(item, str) else item
+        if node is None:
+            if name in shared_names:
+                targets = list(NODE_NAMES)
+            else:
+                targets = [n for n in NODE_NAMES if name in {s.name for s in node_specs(n)}]
+                if not targets:
+                    raise ConfigurationError(
+                        f'--param {name}={value!r}: no node has a parameter {name!r}.'
+                    )
+        else:
+            targets = [node]
+        for n in targets:
+            out.setdefault(n, {})[name] = value
+    return {n: validate_node_parameters(n, v) for n, v in out.items()}

@@ -2,6 +2,7 @@
 
     python -m puma_force_ros.simulate --scenario tilted_circle_robust --controller neural
     python -m puma_force_ros.simulate --scenario wall_step --compare --plot docs/figures
+    python -m puma_force_ros.simulate --scenario wall_step --param controller:gains.kp=2000
     python -m puma_force_ros.simulate --list
 
 Prints a metrics table (or JSON with ``--json``); bad names and files give one error line
@@ -18,12 +19,17 @@ from pathlib import Path
 import sys
 from typing import Any
 
-from puma_force_ros.core.scenario import Scenario, build_scenario
+from puma_force_ros.core.scenario import Scenario, build_scenario, check_scenario_stability
 from puma_force_ros.core.simulator import SimulationResult, simulate
 from puma_force_ros.errors import PumaForceError
-from puma_force_ros.parameters import list_scenarios, scenario_parameters
+from puma_force_ros.parameters import apply_overrides, list_scenarios, scenario_parameters
 
-__all__ = ['format_metrics_table', 'json_safe', 'main', 'run']
+__all__ = ['DEFAULT_SCENARIO', 'format_metrics_table', 'json_safe', 'main', 'run',
+           'run_metrics', 'settling_cell']
+
+#: The default job: the in-plane robust circle with designed gains, where the method works.
+#: ``--scenario tilted_circle_robust`` is the paper-faithful one.
+DEFAULT_SCENARIO = 'tilted_circle_inplane_robust_tuned'
 
 METRIC_ROWS = (
     ('force_rms_n', 'force error RMS, settled [N]', '{:.3f}'),
@@ -31,10 +37,22 @@ METRIC_ROWS = (
     ('peak_force_n', 'peak contact force [N]', '{:.2f}'),
     ('free_rms_m', 'free-direction error RMS [mm]', 'mm'),
     ('free_max_m', 'free-direction error max [mm]', 'mm'),
+    ('free_axis_rms_m', 'free-axis error RMS [mm]', 'mm'),
+    ('contact_lost_s', 'time off the surface [s]', '{:.3f}'),
     ('v_rms_n', 'RMS of v [N]', '{:.3f}'),
     ('final_penetration_m', 'final penetration [mm]', 'mm'),
     ('saturations', 'torque saturations [ticks]', '{}'),
+    ('sampled_loop_radius', 'sampled-loop spectral radius', '{:.4f}'),
 )
+
+
+def settling_cell(entry: dict[str, Any]) -> str:
+    """'0.150' or 'never (cause)' for one event of ``metrics['settling']``."""
+    if entry.get('settling_s') is not None:
+        return f"{entry['settling_s']:.3f}"
+    cause = entry.get('cause')
+    return f'never ({cause})' if cause else 'never'
+
 
 
 def _cell(value: Any, fmt: str) -> str:
@@ -67,15 +85,27 @@ def format_metrics_table(metrics: Sequence[dict[str, Any]]) -> str:
     events = max(len(m['settling']) for m in metrics)
     for i in range(events):
         label = 'settling after t = {:.2f} s [s]'.format(metrics[0]['settling'][i]['event_s'])
-        rows.append([label, *(_cell(m['settling'][i]['settling_s'], '{:.3f}') for m in metrics)])
+        rows.append([label, *(settling_cell(m['settling'][i]) for m in metrics)])
     widths = [max(len(r[c]) for r in rows) for c in range(len(rows[0]))]
     lines = ['  '.join(cell.ljust(w) for cell, w in zip(r, widths)).rstrip() for r in rows]
     lines.insert(1, '  '.join('-' * w for w in widths))
     return '\n'.join(lines)
 
 
+def run_metrics(result: SimulationResult) -> dict[str, Any]:
+    """The run's metrics plus the sampled-loop verdict of its scenario."""
+    m = result.metrics()
+    verdict = result.scenario.stability()
+    m['sampled_loop_radius'] = verdict.spectral_radius
+    m['sampled_loop_margin'] = verdict.margin
+    m['effective_routh_limit_n_per_m'] = verdict.effective_routh_limit_n_per_m
+    return m
+
+
 def run(scenario: Scenario, controller: str | None, show_progress: bool) -> SimulationResult:
-    """Simulate one scenario, optionally with a progress bar on stderr."""
+    """Simulate one scenario (its sampled loop checked first), optionally with a progress bar."""
+    check_scenario_stability(scenario if controller is None
+                             else scenario.with_controller(controller))
     if not show_progress:
         return simulate(scenario, controller)
     from tqdm import tqdm
@@ -94,8 +124,13 @@ def _parser() -> argparse.ArgumentParser:
         prog='python -m puma_force_ros.simulate',
         description='Simulate the PUMA 560 force/position loop offline and print its metrics.',
     )
-    p.add_argument('--scenario', default='tilted_circle_robust',
-                   help='scenario name (see --list) or path of a scenario .yaml file')
+    p.add_argument('--scenario', default=DEFAULT_SCENARIO,
+                   help='scenario name (see --list) or path of a scenario .yaml file '
+                        f'(default {DEFAULT_SCENARIO}; the paper-faithful circle is '
+                        'tilted_circle_robust)')
+    p.add_argument('--param', action='append', default=[], metavar='[NODE:]NAME=VALUE',
+                   help='override a parameter (repeatable), e.g. controller:gains.kp=2000; '
+                        'without NODE, every node that declares NAME')
     p.add_argument('--controller', choices=('classical', 'neural'), default=None,
                    help="control law (default: the scenario's)")
     p.add_argument('--compare', action='store_true', help='run classical and neural')
@@ -119,7 +154,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     kinds = ['classical', 'neural'] if args.compare else [args.controller]
     show = not args.no_progress and sys.stderr.isatty()
     try:
-        params = scenario_parameters(args.scenario)
+        params = apply_overrides(scenario_parameters(args.scenario), args.param)
         scenario = build_scenario(params)
         results = [run(scenario, kind, show) for kind in kinds]
         if args.plot is not None:
@@ -141,7 +176,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except PumaForceError as exc:
         print(f'error: {exc}', file=sys.stderr)
         return 2
-    metrics = [r.metrics() for r in results]
+    metrics = [run_metrics(r) for r in results]
     if args.json:
         print(json.dumps(json_safe(metrics if args.compare else metrics[0]), indent=2))
     else:

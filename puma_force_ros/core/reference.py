@@ -117,26 +117,43 @@ class EllipsePath(Path):
         c, a, b [m].
     period_s : float
         T [s], positive.
+    ramp_s : float
+        T_r [s] >= 0: the phase advances as theta(t) = w T_r S(t / T_r) up to T_r, with the
+        angular speed w s(t / T_r), s(u) = 10 u^3 - 15 u^4 + 6 u^5 (zero speed and
+        acceleration at 0, full speed at T_r), then theta = w (t - T_r / 2). 0: full speed
+        from t = 0 (the paper).
     """
 
     center_m: np.ndarray
     cos_amplitude_m: np.ndarray
     sin_amplitude_m: np.ndarray
     period_s: float
+    ramp_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.period_s > 0.0:
             raise ConfigurationError(f'path period_s must be positive, got {self.period_s} s.')
+        if not (math.isfinite(self.ramp_s) and self.ramp_s >= 0.0):
+            raise ConfigurationError(f'path ramp_s must be >= 0, got {self.ramp_s} s.')
         for name in ('center_m', 'cos_amplitude_m', 'sin_amplitude_m'):
             object.__setattr__(self, name, np.asarray(getattr(self, name), dtype=float))
 
     def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         w = 2.0 * math.pi / self.period_s
-        c, s = math.cos(w * t), math.sin(w * t)
+        tr = self.ramp_s
+        if tr > 0.0 and t < tr:
+            u = max(t, 0.0) / tr
+            theta = w * tr * u**4 * (2.5 - 3.0 * u + u * u)
+            rate = w * u**3 * (10.0 - 15.0 * u + 6.0 * u * u)
+            accel = w * 30.0 * u * u * (1.0 - u) ** 2 / tr
+        else:
+            theta, rate, accel = w * (t - 0.5 * tr), w, 0.0
+        c, s = math.cos(theta), math.sin(theta)
         a, b = self.cos_amplitude_m, self.sin_amplitude_m
         x = self.center_m + a * c + b * s
-        xd = w * (b * c - a * s)
-        xdd = -(w * w) * (a * c + b * s)
+        tangent = b * c - a * s
+        xd = rate * tangent
+        xdd = accel * tangent - (rate * rate) * (a * c + b * s)
         return x, xd, xdd
 
 

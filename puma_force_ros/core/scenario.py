@@ -53,11 +53,16 @@ __all__ = [
     'build_sensor_config',
     'build_surface',
     'check_period_ratio',
+    'check_joint_limits',
     'check_scenario_stability',
 ]
 
 #: Points along the reference at which the sampled loop is checked (the inertia varies).
 STABILITY_SAMPLES = 12
+
+#: Joint ranges of the PUMA 560's first three joints [deg] (Unimation data, as in Corke's
+#: Robotics Toolbox ``mdl_puma560``), in this model's joint convention.
+PUMA560_JOINT_LIMITS_DEG = ((-160.0, 160.0), (-45.0, 225.0), (-225.0, 45.0))
 
 Params = Mapping[str, Any]
 
@@ -184,6 +189,35 @@ def check_period_ratio(control_period_s: float, plant_step_s: float) -> None:
         )
 
 
+def check_joint_limits(scenario: Scenario, step_s: float = 0.05) -> None:
+    """Refuse a reference whose joint angles (on the model's IK branch) leave the PUMA's ranges.
+
+    Raises
+    ------
+    ConfigurationError
+        Naming the joint, the angle, the range and when along the reference.
+    """
+    arm = Puma3Arm(scenario.plant.arm)
+    times = np.arange(0.0, scenario.duration_s + 1e-12, step_s)
+    points = [(0.0, scenario.initial_position_m)]
+    points += [(float(t), scenario.reference.sample(float(t)).x_d) for t in times]
+    for t, x in points:
+        try:
+            q = np.degrees(arm.ikine(x))
+        except ValueError as exc:
+            raise ConfigurationError(
+                f'scenario {scenario.name!r}: the reference at t = {t:.3f} s is out of reach '
+                f'({exc}). Move the path.'
+            ) from exc
+        for j, (angle, (lo, hi)) in enumerate(zip(q, PUMA560_JOINT_LIMITS_DEG)):
+            if not lo <= angle <= hi:
+                raise ConfigurationError(
+                    f'scenario {scenario.name!r}: joint {j + 1} reaches {angle:.1f} deg at '
+                    f't = {t:.3f} s, outside the PUMA 560 range [{lo:g}, {hi:g}] deg. Move the '
+                    f'path or the start point.'
+                )
+
+
 def check_scenario_stability(scenario: Scenario, command_delay_ticks: int = 0) -> LoopStability:
     """Refuse a scenario whose sampled loop (payload-effective m_d, ZOH at T_e) is unstable.
 
@@ -272,6 +306,7 @@ def build_reference(params: Params) -> Reference:
             np.asarray(params['path.cos_amplitude_m']),
             np.asarray(params['path.sin_amplitude_m']),
             params['path.period_s'],
+            params['path.ramp_s'],
         )
     elif kind == 'surface_sweep':
         if not isinstance(surface, SineSurface):
@@ -376,5 +411,6 @@ def build_scenario(node_params: Mapping[str, Params]) -> Scenario:
         metrics=build_metrics_config(plant_p),
     )
     scenario.initial_joint_positions()  # refuses an unreachable start now, not mid-run
+    check_joint_limits(scenario)
     check_scenario_stability(scenario)
     return scenario
