@@ -39,7 +39,10 @@ setup(
         'matplotlib',
     ],
     extras_require={
-        'test': ['pytest', 'pytest-timeout', 'hypothesis', 'rosbags', 'pymcap-cli', 'ruff'],
+        'test': ['pytest', 'pytest-timeout', 'hypothesis', 'rosbags', 'pymcap-cli', 'ruff',
+                 'dask', 'distributed'],
+        # python -m puma_force_ros.sweep --scheduler ADDRESS (a Dask cluster)
+        'sweep': ['dask', 'distributed'],
         # On a full ROS 2 install these come from the distribution; from PyPI they are the
         # Kilted wheels.
         'ros': [

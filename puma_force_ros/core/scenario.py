@@ -332,12 +332,17 @@ def build_reference(params: Params) -> Reference:
     return Reference(path, force)
 
 
-def build_controller_config(params: Params) -> ControllerConfig:
-    """The controller settings, Routh-checked against the largest stated stiffness."""
+def build_controller_config(params: Params, check: bool = True) -> ControllerConfig:
+    """The controller settings, Routh-checked against the largest stated stiffness.
+
+    ``check=False`` skips the stability checks (studies of unstable gains only).
+    """
     gains = Gains(
         params['gains.md'], params['gains.kv'], params['gains.kp'], params['gains.ki']
     )
-    check_routh(gains, max(params['environment.stiffness_n_per_m']), params['control_period_s'])
+    if check:
+        check_routh(gains, max(params['environment.stiffness_n_per_m']),
+                    params['control_period_s'])
     network = NetworkConfig(
         hidden_units=params['network.hidden_units'],
         learning_rate=params['network.learning_rate'],
@@ -386,8 +391,11 @@ def build_metrics_config(params: Params) -> MetricsConfig:
                          axis / norm)
 
 
-def build_scenario(node_params: Mapping[str, Params]) -> Scenario:
+def build_scenario(node_params: Mapping[str, Params], check: bool = True) -> Scenario:
     """A validated scenario from every node's parameters ({node: {name: value}}).
+
+    ``check=False`` skips the Routh and sampled-loop checks (for studies that map where
+    the loop is unstable); every other validation still applies.
 
     Raises
     ------
@@ -405,12 +413,13 @@ def build_scenario(node_params: Mapping[str, Params]) -> Scenario:
         plant=plant,
         environment=build_environment(plant_p),
         reference=build_reference(node_params['trajectory']),
-        controller=build_controller_config(node_params['controller']),
+        controller=build_controller_config(node_params['controller'], check),
         sensor=build_sensor_config(node_params['ft_sensor']),
         initial_position_m=np.asarray(plant_p['initial_position_m'], dtype=float),
         metrics=build_metrics_config(plant_p),
     )
     scenario.initial_joint_positions()  # refuses an unreachable start now, not mid-run
     check_joint_limits(scenario)
-    check_scenario_stability(scenario)
+    if check:
+        check_scenario_stability(scenario)
     return scenario
