@@ -87,7 +87,12 @@ class Gains:
 
     @classmethod
     def from_poles(
-        cls, w0_rad_s: float, damping: float, stiffness_n_per_m: float, md: float = 1.0
+        cls,
+        w0_rad_s: float,
+        damping: float,
+        stiffness_n_per_m: float,
+        md: float = 1.0,
+        effective_md: float | None = None,
     ) -> Gains:
         """Gains placing the poles of eq. (40) at (s + w0)(s^2 + 2 xi w0 s + w0^2) (eq. 41).
 
@@ -100,11 +105,15 @@ class Gains:
         stiffness_n_per_m : float
             The environment stiffness k_e the gains are designed for [N/m].
         md : float
-            m_d [kg].
+            m_d [kg], the gain the controller uses.
+        effective_md : float or None
+            The m_d the true arm behaves with, m_d Lambda / Lambda^ (a heavier payload than
+            the model's; see ``core.stability``) [kg]; the poles are placed for it. None: md.
         """
-        kv = md * w0_rad_s * (1.0 + 2.0 * damping)
-        kp = md * w0_rad_s**2 * (1.0 + 2.0 * damping)
-        ki = md * w0_rad_s**3 / (kp * stiffness_n_per_m)
+        m = md if effective_md is None else effective_md
+        kv = m * w0_rad_s * (1.0 + 2.0 * damping)
+        kp = m * w0_rad_s**2 * (1.0 + 2.0 * damping)
+        ki = m * w0_rad_s**3 / (kp * stiffness_n_per_m)
         return cls(md, kv, kp, ki)
 
     def routh_limit_n_per_m(self) -> float:

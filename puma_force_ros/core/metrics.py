@@ -22,7 +22,8 @@ desired normal forces [N], events the start, every reference step and every stif
   tangent space of the surface, |(I - n n^T)(X_d - X)| [m], over the whole run;
   ``free_axis_rms_m`` / ``free_axis_max_m`` the same along the configured free axis only,
   a^T (X_d - X) (the paper's y error).
-- ``contact_lost_s``: time spent off the surface (delta <= 0) after the first contact [s]
+- ``contact_lost_s``: time spent off the surface after the first contact [s]: with the
+  stiffness known, F_c < -``force_band_n`` (more than band / k_e away); else delta <= 0
   (None when the penetration is not known).
 - ``peak_force_n``: max |F_e| over the run [N].
 - ``v_rms_n``: RMS of |v| over the run [N].
@@ -156,7 +157,8 @@ def metrics_from_signals(
     if penetration is not None:
         touching = np.flatnonzero(penetration > 0.0)
         dt = float(t[1] - t[0]) if t.size > 1 else 0.0
-        lost = (float(np.count_nonzero(penetration[touching[0]:] <= 0.0)) * dt
+        off = f_c < -force_band_n if stiffness is not None else penetration <= 0.0
+        lost = (float(np.count_nonzero(off[touching[0]:])) * dt
                 if touching.size else float(t[-1] - t[0] + dt))
     return {
         'force_rms_n': _rms(err[mask]),

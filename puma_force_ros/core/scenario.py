@@ -55,7 +55,13 @@ __all__ = [
     'check_period_ratio',
     'check_joint_limits',
     'check_scenario_stability',
+    'tuned_gains',
 ]
+
+#: The tuned scenarios' design: closed-loop poles (s + w0)(s^2 + 2 xi w0 s + w0^2) with
+#: twice the paper's w0 = 20 rad/s, critically damped.
+TUNED_W0_RAD_S = 40.0
+TUNED_DAMPING = 1.0
 
 #: Points along the reference at which the sampled loop is checked (the inertia varies).
 STABILITY_SAMPLES = 12
@@ -187,6 +193,24 @@ def check_period_ratio(control_period_s: float, plant_step_s: float) -> None:
             f'control_period_s ({control_period_s} s) must be a whole multiple of '
             f'plant_step_s ({plant_step_s} s).'
         )
+
+
+def tuned_gains(
+    scenario: Scenario, w0_rad_s: float = TUNED_W0_RAD_S, damping: float = TUNED_DAMPING
+) -> Gains:
+    """Gains by pole placement for the loop that runs in ``scenario`` (its ``_tuned`` variant).
+
+    The poles of m_d,eff s^3 + k_v s^2 + k_p s + k_p k_i k_e are placed at
+    (s + w0)(s^2 + 2 xi w0 s + w0^2) for the payload-effective m_d,eff (the largest along
+    the path, ``core.stability``) and the smallest stiffness of the scenario (at a stiffer
+    surface the integral pole is faster, never slower); the controller keeps m_d = 1 kg.
+    The result must still pass the Routh and sampled-loop checks at every stiffness, which
+    ``build_scenario`` verifies when the tuned file is loaded.
+    """
+    m_eff = max(loop.effective_md_kg for loop in scenario.sampled_loops())
+    k_min = min(scenario.environment.stiffness.values_n_per_m)
+    return Gains.from_poles(w0_rad_s, damping, k_min, md=scenario.controller.gains.md,
+                            effective_md=m_eff)
 
 
 def check_joint_limits(scenario: Scenario, step_s: float = 0.05) -> None:
