@@ -30,14 +30,15 @@ def test_tuned_variant_places_the_poles_and_is_stable_with_a_tick_of_delay(base)
     assert f'{base}_tuned' in list_scenarios()
     tuned = build_scenario(scenario_parameters(f'{base}_tuned'))
     g = tuned.controller.gains
-    expected = tuned_gains(build_scenario(scenario_parameters(base)))
+    original = build_scenario(scenario_parameters(base))
+    expected = tuned_gains(original)
     assert (g.kv, g.kp, g.ki) == pytest.approx((expected.kv, expected.kp, expected.ki),
                                                rel=1e-6)
-    # the placed poles: roots of m_eff s^3 + k_v s^2 + k_p s + k_p k_i k_min at -w0 (x3)
-    m_eff = max(lp.effective_md_kg for lp in tuned.sampled_loops())
+    # the placed poles: m_eff s^3 + k_v s^2 + k_p s + k_p k_i k_min = m_eff (s + w0)^3
+    m_eff = max(lp.effective_md_kg for lp in original.sampled_loops())
     k_min = min(tuned.environment.stiffness.values_n_per_m)
-    roots = np.roots([m_eff, g.kv, g.kp, g.kp * g.ki * k_min])
-    assert np.allclose(roots, -40.0, atol=0.05 * 40.0)
+    assert [g.kv, g.kp, g.kp * g.ki * k_min] == pytest.approx(
+        [m_eff * 3 * 40.0, m_eff * 3 * 40.0**2, m_eff * 40.0**3], rel=1e-6)
     for kind in ('classical', 'neural'):
         s = tuned.with_controller(kind)
         assert s.stability(0).stable and s.stability(1).stable
