@@ -142,8 +142,8 @@ controller:
     network.learning_rate: 0.0008
     # Momentum mu.
     network.momentum: 0.9
-    # Initial weights.
-    network.init: 'zero'
+    # Initial weights: random (seeded, the paper's Remark 4) or zero (its algorithm; only the output biases can then learn).
+    network.init: 'random'
     # Standard deviation of random initial weights.
     network.init_scale: 0.1
     # Seed of the random initial weights.

@@ -265,7 +265,9 @@ _CONTROLLER_SPECS = (
     _p('network.learning_rate', 8.0e-4, 'Learning rate eta.', low=0.0, high=10.0,
        read_only=False),
     _p('network.momentum', 0.9, 'Momentum mu.', low=0.0, high=0.999999, read_only=False),
-    _p('network.init', 'zero', 'Initial weights.', choices=('zero', 'random')),
+    _p('network.init', 'random',
+       "Initial weights: random (seeded, the paper's Remark 4) or zero (its algorithm; only "
+       'the output biases can then learn).', choices=('zero', 'random')),
     _p('network.init_scale', 0.1, 'Standard deviation of random initial weights.', low=0.0,
        high=10.0),
     _p('network.seed', 0, 'Seed of the random initial weights.', low=0, high=2**31 - 1),

@@ -221,7 +221,13 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
             sampled_stable=v0.stable,
         )
         if spec.job == 'simulate':
-            row.update(_flatten_metrics(simulate(scenario).metrics()))
+            result = simulate(scenario)
+            row.update(_flatten_metrics(result.metrics()))
+            if result.weight_norms is not None and spec.controller == 'neural':
+                # largest |W1|, |W2|, |biases| over the run (zero init: W1, W2 stay 0)
+                w = np.max(result.weight_norms, axis=0)
+                row.update(w1_norm_max=float(w[0]), w2_norm_max=float(w[1]),
+                           bias_norm_max=float(w[2]))
         row['error'] = None
     except (PumaForceError, ValueError, ArithmeticError) as exc:
         row['error'] = f'{type(exc).__name__}: {exc}'

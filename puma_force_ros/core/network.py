@@ -45,7 +45,8 @@ class NetworkConfig:
     momentum : float
         mu, in [0, 1) (paper: 0.9).
     init : {'zero', 'random'}
-        Weight initialisation.
+        Weight initialisation (default 'random', seeded: with 'zero' the hidden layer never
+        learns and the compensator reduces to its output biases).
     init_scale : float
         Standard deviation of the random initial weights.
     seed : int
@@ -60,7 +61,7 @@ class NetworkConfig:
     hidden_units: int = 6
     learning_rate: float = 8.0e-4
     momentum: float = 0.9
-    init: str = 'zero'
+    init: str = 'random'
     init_scale: float = 0.1
     seed: int = 0
     input_scale: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 0.1)
