@@ -274,7 +274,8 @@ def read_rows(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
     if not p.is_file():
         return []
     with p.open(newline='') as f:
-        return [{k: _parse_cell(v) for k, v in r.items()} for r in csv.DictReader(f)]
+        return [{k: v if k in KEY_COLUMNS else _parse_cell(v) for k, v in r.items()}
+                for r in csv.DictReader(f)]
 
 
 class _Table:

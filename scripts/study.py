@@ -230,8 +230,9 @@ def stability_figure(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
             ax.contour(kes, kis, grid, levels=[1.0], colors='k', linewidths=1.6)
             kv, md = 60.0, 1.0
             m_eff = float(np.median([r['effective_md_kg'] for r in group]))
-            ax.plot(kes, kv / (md * kes), 'w--', lw=1.4, label='Routh, nominal m_d')
-            ax.plot(kes, kv / (m_eff * kes), 'w:', lw=1.8,
+            ax.plot(kes, kv / (md * kes), color='tab:green', ls='--', lw=1.6,
+                    label='Routh, nominal m_d')
+            ax.plot(kes, kv / (m_eff * kes), color='tab:purple', ls=':', lw=2.0,
                     label=f'Routh, effective m_d = {m_eff:.2f} kg')
             ax.set_xscale('log')
             ax.set_yscale('log')
@@ -291,7 +292,9 @@ def main() -> int:
     rows = run_sweep([*main_specs, *(s for _, _, s in abl)], results / 'study.csv', **kw)
     by_key = {(r['scenario'], r['controller']): r for r in rows[:len(main_specs)]}
     main_rows = rows[:len(main_specs)]
-    (results / 'metrics.json').write_text(json.dumps(main_rows, indent=1, default=str))
+    (results / 'metrics.json').write_text(json.dumps(
+        [{k: v for k, v in r.items() if v is not None} for r in main_rows], indent=1,
+        default=str))
     (results / 'metrics.md').write_text(metrics_table(main_rows) + '\n')
     table, verdicts = claims(by_key)
     (results / 'claims.md').write_text(table + '\n')

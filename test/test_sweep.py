@@ -114,3 +114,11 @@ def test_stability_job_and_heatmap_from_the_command_line(tmp_path, capsys):
     assert min(rows, key=key)['sampled_stable'] is True
     assert max(rows, key=key)['sampled_stable'] is False
     assert list(tmp_path.glob('map_spectral_radius_*.png'))
+
+
+def test_key_columns_stay_text(tmp_path):
+    # a run id of digits only must not become a number (else the rerun misses it)
+    out = tmp_path / 't.csv'
+    out.write_text('run_id,scenario,controller,job,x\n0123456789012345,s,c,simulate,1.5\n')
+    (row,) = read_rows(out)
+    assert row['run_id'] == '0123456789012345' and row['x'] == 1.5
