@@ -398,7 +398,7 @@ def run_sweep(
 
 def _is_log(values: np.ndarray) -> bool:
     v = np.unique(values)
-    return v.size > 2 and bool(np.all(v > 0)) and v[-1] / v[0] > 20.0
+    return v.size > 2 and bool(np.all(v > 0)) and v[-1] / v[0] >= 10.0
 
 
 def _numeric(value: Any) -> float:
@@ -408,6 +408,22 @@ def _numeric(value: Any) -> float:
         return float(value)
     except (TypeError, ValueError):
         return math.nan
+
+
+def _cells(group: Sequence[Mapping[str, Any]], x: str, y: str, xs: np.ndarray,
+           ys: np.ndarray, name: str) -> np.ndarray:
+    """Mean of ``name`` per (y, x) cell of the grid (NaN where no finite value)."""
+    grid = np.zeros((ys.size, xs.size))
+    count = np.zeros_like(grid)
+    for r in group:
+        v = _numeric(r.get(name))
+        if not math.isfinite(v):
+            continue
+        i = int(np.searchsorted(ys, _numeric(r.get(y))))
+        j = int(np.searchsorted(xs, _numeric(r.get(x))))
+        grid[i, j] += v
+        count[i, j] += 1
+    return np.where(count > 0, grid / np.maximum(count, 1), np.nan)
 
 
 def heatmap(
@@ -423,7 +439,9 @@ def heatmap(
     """A heat map of ``value`` over (``x``, ``y``), one panel per scenario / controller.
 
     Cells average the rows that share (x, y) (other swept parameters); missing or failed
-    runs are blank. ``contour`` draws that level (e.g. 1 for a spectral radius).
+    runs are blank. ``contour`` draws that level (e.g. 1 for a spectral radius); when the
+    rows carry ``spectral_radius`` and ``value`` is another metric, a red line marks where
+    the sampled loop turns unstable (radius 1).
     """
     import matplotlib
 
@@ -437,21 +455,15 @@ def heatmap(
     for ax, ((scenario, controller), group) in zip(axes[0], sorted(groups.items())):
         xs = np.array(sorted({_numeric(r.get(x)) for r in group}))
         ys = np.array(sorted({_numeric(r.get(y)) for r in group}))
-        grid = np.full((ys.size, xs.size), np.nan)
-        count = np.zeros_like(grid)
-        for r in group:
-            v = _numeric(r.get(value))
-            if not math.isfinite(v):
-                continue
-            i = int(np.searchsorted(ys, _numeric(r.get(y))))
-            j = int(np.searchsorted(xs, _numeric(r.get(x))))
-            grid[i, j] = v if count[i, j] == 0 else grid[i, j] + v
-            count[i, j] += 1
-        grid = np.where(count > 0, grid / np.maximum(count, 1), np.nan)
+        grid = _cells(group, x, y, xs, ys, value)
         mesh = ax.pcolormesh(xs, ys, grid, shading='nearest', cmap='viridis')
         fig.colorbar(mesh, ax=ax, label=value)
         if contour is not None and np.isfinite(grid).sum() > 3:
             ax.contour(xs, ys, grid, levels=[contour], colors='w', linewidths=1.5)
+        radius = _cells(group, x, y, xs, ys, 'spectral_radius')
+        if (value != 'spectral_radius' and np.isfinite(radius).sum() > 3
+                and np.nanmin(radius) < 1.0 < np.nanmax(radius)):
+            ax.contour(xs, ys, radius, levels=[1.0], colors='r', linewidths=1.5)
         if _is_log(xs):
             ax.set_xscale('log')
         if _is_log(ys):

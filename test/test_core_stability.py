@@ -106,3 +106,21 @@ def test_one_tick_delay_changes_the_verdict_of_a_marginal_design():
     r0 = sampled_loop_stability(base).spectral_radius
     r1 = sampled_loop_stability(replace(base, command_delay_ticks=1)).spectral_radius
     assert r0 != pytest.approx(r1, abs=1e-3)
+
+
+@pytest.mark.parametrize(('stiffness', 'kind', 'lowpass_hz', 'delay'), [
+    (3.0e4, 'classical', 20.0, 1),
+    (3.0e4, 'classical', 0.0, 2),
+    (5.0e4, 'classical', 30.0, 0),
+    (2.0e4, 'neural', 10.0, 1),
+])
+def test_measured_force_path_low_pass_and_delay(stiffness, kind, lowpass_hz, delay):
+    # the sensor's low-pass and delay enter the model; the predicted decay over 180 ticks
+    # matches the simulated one of the full plant
+    scenario = _hold_scenario(stiffness, kind)
+    scenario = replace(scenario, sensor=replace(scenario.sensor, lowpass_hz=lowpass_hz,
+                                                delay_samples=delay))
+    verdict = scenario.stability()
+    plain = _hold_scenario(stiffness, kind).stability()
+    assert verdict.spectral_radius != pytest.approx(plain.spectral_radius, abs=1e-4)
+    assert _simulated_decay(scenario) == pytest.approx(verdict.spectral_radius ** 180, rel=0.3)

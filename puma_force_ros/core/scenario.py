@@ -2,8 +2,10 @@
 
 A ``Scenario`` is built from the nodes' parameter sets ({node: {dotted name: value}}, see
 ``puma_force_ros.parameters``), so the offline simulator and the node graph read the same
-definition. Building validates across parameters, including the Routh condition of the
-gains for the largest stiffness the scenario states.
+definition. Building validates across parameters: the Routh condition of the gains for the
+largest stiffness the scenario states, the stability of the sampled loop that runs
+(``core.stability``: ZOH at T_e, the measured force, the payload-effective m_d, at points
+along the path and every stiffness), and the PUMA 560's joint ranges along the reference.
 """
 
 from __future__ import annotations
