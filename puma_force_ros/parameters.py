@@ -29,12 +29,10 @@ __all__ = [
     'SCHEMA',
     'SHARED',
     'ParameterSpec',
-    'apply_overrides',
     'config_dir',
     'flatten',
     'list_scenarios',
     'load_parameter_files',
-    'parse_override',
     'resolve_scenario_file',
     'scenario_parameters',
     'validate_node_parameters',
@@ -442,60 +440,3 @@ def scenario_parameters(name_or_path: str) -> dict[str, dict[str, Any]]:
     """Every node's validated parameters for a scenario name or file."""
     return load_parameter_files(scenario_files(name_or_path))
 
-
-def parse_override(text: str) -> tuple[str | None, str, Any]:
-    """``[node:]name=value`` -> (node or None, name, YAML-parsed value).
-
-    The syntax of ``--param`` on the command line of ``simulate``, ``sweep`` and the
-    launcher.
-    """
-    if '=' not in text:
-        raise ConfigurationError(f'--param {text!r} must look like [node:]name=value.')
-    key, raw = text.split('=', 1)
-    node, _, name = key.rpartition(':')
-    try:
-        value = yaml.safe_load(raw) if raw.strip() else ''
-    except yaml.YAMLError as exc:
-        raise ConfigurationError(f'--param {text!r}: {raw!r} is not a YAML value.') from exc
-    node = node.strip() or None
-    if node is not None and node not in NODE_NAMES:
-        raise ConfigurationError(
-            f'--param {text!r} names unknown node {node!r}; known nodes: {list(NODE_NAMES)}.'
-        )
-    return node, name.strip(), value
-
-
-def apply_overrides(
-    node_params: Mapping[str, Mapping[str, Any]],
-    overrides: Iterable[str | tuple[str | None, str, Any]],
-) -> dict[str, dict[str, Any]]:
-    """Every node's parameters with ``[node:]name=value`` overrides applied and validated.
-
-    Without a node, a shared parameter changes on every node and any other parameter on
-    every node that declares it (an error if none does).
-
-    Parameters
-    ----------
-    node_params : mapping
-        {node: {name: value}}, e.g. from ``scenario_parameters``.
-    overrides : iterable
-        Strings ``[node:]name=value`` or already parsed (node, name, value) triples.
-    """
-    out = {n: dict(v) for n, v in node_params.items()}
-    shared_names = {s.name for s in _SHARED_SPECS}
-    for item in overrides:
-        node, name, value = parse_override(item) if isinstance(item, str) else item
-        if node is None:
-            if name in shared_names:
-                targets = list(NODE_NAMES)
-            else:
-                targets = [n for n in NODE_NAMES if name in {s.name for s in node_specs(n)}]
-                if not targets:
-                    raise ConfigurationError(
-                        f'--param {name}={value!r}: no node has a parameter {name!r}.'
-                    )
-        else:
-            targets = [node]
-        for n in targets:
-            out.setdefault(n, {})[name] = value
-    return {n: validate_node_parameters(n, v) for n, v in out.items()}

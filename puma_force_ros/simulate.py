@@ -22,7 +22,8 @@ from typing import Any
 from puma_force_ros.core.scenario import Scenario, build_scenario, check_scenario_stability
 from puma_force_ros.core.simulator import SimulationResult, simulate
 from puma_force_ros.errors import PumaForceError
-from puma_force_ros.parameters import apply_overrides, list_scenarios, scenario_parameters
+from puma_force_ros.overrides import apply_overrides
+from puma_force_ros.parameters import list_scenarios, scenario_parameters
 
 __all__ = ['DEFAULT_SCENARIO', 'format_metrics_table', 'json_safe', 'main', 'run',
            'run_metrics', 'settling_cell']

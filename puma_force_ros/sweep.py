@@ -44,13 +44,8 @@ from typing import Any
 import numpy as np
 
 from puma_force_ros.errors import ConfigurationError, PumaForceError
-from puma_force_ros.parameters import (
-    NODE_NAMES,
-    apply_overrides,
-    node_specs,
-    parse_override,
-    scenario_parameters,
-)
+from puma_force_ros.overrides import apply_overrides, parse_override
+from puma_force_ros.parameters import NODE_NAMES, node_specs, scenario_parameters
 
 __all__ = [
     'JOBS',
