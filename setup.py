@@ -72,6 +72,7 @@ setup(
             'simulate = puma_force_ros.simulate:main',
             'replay = puma_force_ros.replay:main',
             'report = puma_force_ros.report:main',
+            'sweep = puma_force_ros.sweep:main',
         ],
     },
 )
