@@ -36,8 +36,8 @@ METRIC_ROWS = (
     ('force_rms_n', 'force error RMS, settled [N]', '{:.3f}'),
     ('max_settling_s', 'worst settling time [s]', '{:.3f}'),
     ('peak_force_n', 'peak contact force [N]', '{:.2f}'),
-    ('free_rms_m', 'free-direction error RMS [mm]', 'mm'),
-    ('free_max_m', 'free-direction error max [mm]', 'mm'),
+    ('free_rms_m', 'tangent-space error RMS [mm]', 'mm'),
+    ('free_max_m', 'tangent-space error max [mm]', 'mm'),
     ('free_axis_rms_m', 'free-axis error RMS [mm]', 'mm'),
     ('contact_lost_s', 'time off the surface [s]', '{:.3f}'),
     ('v_rms_n', 'RMS of v [N]', '{:.3f}'),
@@ -56,9 +56,9 @@ def settling_cell(entry: dict[str, Any]) -> str:
 
 
 
-def _cell(value: Any, fmt: str) -> str:
+def _cell(value: Any, fmt: str, none: str = 'n/a') -> str:
     if value is None:
-        return 'never'
+        return none
     if isinstance(value, float) and math.isnan(value):
         return 'n/a'
     if fmt == 'mm':
@@ -82,7 +82,10 @@ def format_metrics_table(metrics: Sequence[dict[str, Any]]) -> str:
     headers = [f"{m['scenario']} / {m['controller']}" for m in metrics]
     rows = [['metric', *headers]]
     for key, label, fmt in METRIC_ROWS:
-        rows.append([label, *(_cell(m.get(key), fmt) for m in metrics)])
+        if not any(key in m for m in metrics):
+            continue  # e.g. the sampled-loop radius of a recorded log
+        none = 'never' if key == 'max_settling_s' else 'n/a'
+        rows.append([label, *(_cell(m.get(key), fmt, none) for m in metrics)])
     events = max(len(m['settling']) for m in metrics)
     for i in range(events):
         label = 'settling after t = {:.2f} s [s]'.format(metrics[0]['settling'][i]['event_s'])
