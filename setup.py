@@ -54,7 +54,9 @@ setup(
         # storage than MCAP.
         'test': ['pytest', 'pytest-timeout', 'hypothesis', 'scipy', 'rosbags', 'pymcap-cli',
                  'ruff',
-                 'urdf-parser-py'],
+                 'urdf-parser-py', 'dask', 'distributed', 'pillow'],
+        # python -m puma_force_ros.sweep --scheduler ADDRESS (a Dask cluster)
+        'sweep': ['dask', 'distributed'],
         # Optional: coloured node prefixes in the launcher's output (plain text without it).
         'colour': ['rich'],
         # On a full ROS 2 install these come from the distribution; from PyPI they are the
@@ -84,6 +86,7 @@ setup(
             'simulate = puma_force_ros.simulate:main',
             'replay = puma_force_ros.replay:main',
             'report = puma_force_ros.report:main',
+            'sweep = puma_force_ros.sweep:main',
         ],
     },
 )

@@ -55,8 +55,8 @@ plant:
     coulomb_friction_n_m: [0.0, 0.0, 0.0]
     # Gravity along -z of the base [m/s^2]. Range [0, 100].
     gravity_m_per_s2: 9.81
-    # Saturation of each joint torque [N m]. Range (0, inf) (each number).
-    torque_limit_n_m: [1000.0, 1000.0, 1000.0]
+    # Saturation of each joint torque [N m] (PUMA 560 maxima, Armstrong et al. 1986). Range (0, inf) (each number).
+    torque_limit_n_m: [97.6, 186.4, 89.4]
     # Initial wrist-centre position [m] (the arm starts at rest there).
     initial_position_m: [0.45, 0.04, 0.45]
     # Realtime: ticks without a command before the watchdog brakes; lockstep: none. Range [1, 100000].
@@ -101,6 +101,8 @@ trajectory:
     path.sin_amplitude_m: [0.0, 0.15, 0.0]
     # ellipse: period T [s]. Range (0, inf).
     path.period_s: 8.0
+    # ellipse: the angular speed ramps smoothly from 0 over this time [s] (0: the paper, full speed at t = 0 while the arm starts at rest). Range [0, inf).
+    path.ramp_s: 0.0
     # surface_sweep: start point A (y, z used) [m].
     path.start_m: [0.175, 0.3, 0.2]
     # surface_sweep: z of the end point B [m].
@@ -144,8 +146,8 @@ controller:
     network.learning_rate: 0.0008
     # Momentum mu. Range [0, 1).
     network.momentum: 0.9
-    # Initial weights. One of ['zero', 'random'].
-    network.init: 'zero'
+    # Initial weights: random (seeded, the paper's Remark 4) or zero (its algorithm; only the output biases can then learn). One of ['zero', 'random'].
+    network.init: 'random'
     # Standard deviation of random initial weights. Range [0, 10].
     network.init_scale: 0.1
     # Seed of the random initial weights. Range [0, 2147483647].

@@ -1,6 +1,6 @@
 """Start the whole node graph, watch it, and report the run's metrics.
 
-    python -m puma_force_ros.bringup        # tilted_circle_robust, neural, lockstep
+    python -m puma_force_ros.bringup        # tilted_circle_inplane_robust_tuned, neural, lockstep
     python -m puma_force_ros.bringup --scenario wall_step --controller classical
     python -m puma_force_ros.bringup --mode realtime --param control_period_s=0.001
     python -m puma_force_ros.bringup --list
@@ -47,6 +47,10 @@ from puma_force_ros.launch.plan import RESTARTABLE, START_ORDER, build_overrides
 from puma_force_ros.launch.run import EXIT_NODE_FAILED, EXIT_OK, EXIT_USAGE, Launcher
 from puma_force_ros.parameters import list_scenarios
 
+# The same default job as simulate (the in-plane robust circle with tuned gains, where the
+# method works); the paper-faithful circle is --scenario tilted_circle_robust.
+from puma_force_ros.simulate import DEFAULT_SCENARIO
+
 __all__ = [
     'EXIT_NODE_FAILED',
     'EXIT_OK',
@@ -59,7 +63,6 @@ __all__ = [
     'main',
 ]
 
-DEFAULT_SCENARIO = 'tilted_circle_robust'
 DEFAULT_DOMAIN_ID = 42
 DISCOVERY_RANGES = ('LOCALHOST', 'SUBNET', 'OFF', 'SYSTEM_DEFAULT')
 

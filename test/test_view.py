@@ -210,7 +210,7 @@ def _stamp(header: Any) -> int:
 def test_logged_markers_and_frames_equal_the_model(view_log: tuple[Path, Any],
                                                    decode: Any) -> None:
     from puma_force_ros.core.urdf import robot_description
-    from puma_force_ros.nodes.visual_conversions import MARKER_NAMESPACES, marker_points
+    from puma_force_ros.messages.markers import MARKER_NAMESPACES, marker_points
 
     path, result = view_log
     messages = decode(path)

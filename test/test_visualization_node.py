@@ -57,9 +57,9 @@ def test_visualization_beside_lockstep_graph(
     from puma_force_ros.core.urdf import robot_description
     from puma_force_ros.core.visual import ArmGeometry, frame_ticks
     from puma_force_ros.io.mcap_log import McapLogReader
+    from puma_force_ros.messages.markers import marker_points
     from puma_force_ros.nodes import conversions as conv
     from puma_force_ros.nodes.recorder_node import RecorderNode
-    from puma_force_ros.nodes.visual_conversions import marker_points
     from puma_force_ros.nodes.visualization_node import VisualizationNode
     from puma_force_ros.parameters import SCHEMA, SHARED
 

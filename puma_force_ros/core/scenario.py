@@ -2,8 +2,10 @@
 
 A ``Scenario`` is built from the nodes' parameter sets ({node: {dotted name: value}}, see
 ``puma_force_ros.parameters``), so the offline simulator and the node graph read the same
-definition. Building validates across parameters, including the Routh condition of the
-gains for the largest stiffness the scenario states.
+definition. Building validates across parameters: the Routh condition of the gains for the
+largest stiffness the scenario states, the stability of the sampled loop that runs
+(``core.stability``: ZOH at T_e, the measured force, the payload-effective m_d, at points
+along the path and every stiffness), and the PUMA 560's joint ranges along the reference.
 """
 
 from __future__ import annotations
@@ -34,7 +36,13 @@ from puma_force_ros.core.reference import (
     SurfaceSweepPath,
 )
 from puma_force_ros.core.sensor import FtSensorConfig
-from puma_force_ros.errors import ConfigurationError
+from puma_force_ros.core.stability import (
+    LoopStability,
+    SampledLoop,
+    normal_inertia_kg,
+    worst_stability,
+)
+from puma_force_ros.errors import ConfigurationError, UnstableGainsError
 from puma_force_ros.schema import SHARED, default
 
 __all__ = [
@@ -48,7 +56,22 @@ __all__ = [
     'build_sensor_config',
     'build_surface',
     'check_period_ratio',
+    'check_joint_limits',
+    'check_scenario_stability',
+    'tuned_gains',
 ]
+
+#: The tuned scenarios' design: closed-loop poles (s + w0)(s^2 + 2 xi w0 s + w0^2) with
+#: twice the paper's w0 = 20 rad/s, critically damped.
+TUNED_W0_RAD_S = 40.0
+TUNED_DAMPING = 1.0
+
+#: Points along the reference at which the sampled loop is checked (the inertia varies).
+STABILITY_SAMPLES = 12
+
+#: Joint ranges of the PUMA 560's first three joints [deg] (Unimation data, as in Corke's
+#: Robotics Toolbox ``mdl_puma560``), in this model's joint convention.
+PUMA560_JOINT_LIMITS_DEG = ((-160.0, 160.0), (-45.0, 225.0), (-225.0, 45.0))
 
 Params = Mapping[str, Any]
 
@@ -129,8 +152,41 @@ class Scenario:
         return tuple(sorted(t for t in times if t < self.duration_s))
 
     def with_controller(self, kind: str) -> Scenario:
-        """The same scenario run with another control law."""
+        """The same scenario run with another control law (not re-checked: see
+        ``check_scenario_stability``)."""
         return replace(self, controller=replace(self.controller, kind=kind))
+
+    def sampled_loops(self, command_delay_ticks: int = 0) -> list[SampledLoop]:
+        """The normal-direction sampled loop at points along X_d, for every stiffness.
+
+        The true and model inertias along the surface normal are evaluated at
+        ``STABILITY_SAMPLES`` instants of the reference (on the true arm and on the
+        controller's model); the feed-forward, sensor low-pass and delay are the run's.
+        """
+        true_arm, model_arm = Puma3Arm(self.plant.arm), Puma3Arm(self.controller.model)
+        g, cfg, sensor = self.controller.gains, self.controller, self.sensor
+        loops = []
+        for t in np.linspace(0.0, self.duration_s, STABILITY_SAMPLES, endpoint=False):
+            x_d = self.reference.sample(float(t)).x_d
+            try:
+                q = true_arm.ikine(x_d)
+            except ValueError:
+                continue
+            n = self.environment.surface.normal_at(x_d)
+            lam = normal_inertia_kg(true_arm.inertia(q), true_arm.jacob0(q), n)
+            lam_hat = normal_inertia_kg(model_arm.inertia(q), model_arm.jacob0(q), n)
+            for k in set(self.environment.stiffness.values_n_per_m):
+                loops.append(SampledLoop(
+                    g.md, g.kv, g.kp, g.ki, float(k), self.control_period_s,
+                    model_inertia_kg=lam_hat, true_inertia_kg=lam,
+                    feedforward=cfg.feedforward, command_delay_ticks=command_delay_ticks,
+                    force_delay_ticks=sensor.delay_samples, force_lowpass_hz=sensor.lowpass_hz,
+                ))
+        return loops
+
+    def stability(self, command_delay_ticks: int = 0) -> LoopStability:
+        """The worst sampled-loop verdict along the run (see ``sampled_loops``)."""
+        return worst_stability(self.sampled_loops(command_delay_ticks))
 
 
 def check_period_ratio(control_period_s: float, plant_step_s: float) -> None:
@@ -141,6 +197,71 @@ def check_period_ratio(control_period_s: float, plant_step_s: float) -> None:
             f'control_period_s ({control_period_s} s) must be a whole multiple of '
             f'plant_step_s ({plant_step_s} s).'
         )
+
+
+def tuned_gains(
+    scenario: Scenario, w0_rad_s: float = TUNED_W0_RAD_S, damping: float = TUNED_DAMPING
+) -> Gains:
+    """Gains by pole placement for the loop that runs in ``scenario`` (its ``_tuned`` variant).
+
+    The poles of m_d,eff s^3 + k_v s^2 + k_p s + k_p k_i k_e are placed at
+    (s + w0)(s^2 + 2 xi w0 s + w0^2) for the payload-effective m_d,eff (the largest along
+    the path, ``core.stability``) and the smallest stiffness of the scenario (at a stiffer
+    surface the integral pole is faster, never slower); the controller keeps m_d = 1 kg.
+    The result must still pass the Routh and sampled-loop checks at every stiffness, which
+    ``build_scenario`` verifies when the tuned file is loaded.
+    """
+    m_eff = max(loop.effective_md_kg for loop in scenario.sampled_loops())
+    k_min = min(scenario.environment.stiffness.values_n_per_m)
+    return Gains.from_poles(w0_rad_s, damping, k_min, md=scenario.controller.gains.md,
+                            effective_md=m_eff)
+
+
+def check_joint_limits(scenario: Scenario, step_s: float = 0.05) -> None:
+    """Refuse a reference whose joint angles (on the model's IK branch) leave the PUMA's ranges.
+
+    Raises
+    ------
+    ConfigurationError
+        Naming the joint, the angle, the range and when along the reference.
+    """
+    arm = Puma3Arm(scenario.plant.arm)
+    times = np.arange(0.0, scenario.duration_s + 1e-12, step_s)
+    points = [(0.0, scenario.initial_position_m)]
+    points += [(float(t), scenario.reference.sample(float(t)).x_d) for t in times]
+    for t, x in points:
+        try:
+            q = np.degrees(arm.ikine(x))
+        except ValueError as exc:
+            raise ConfigurationError(
+                f'scenario {scenario.name!r}: the reference at t = {t:.3f} s is out of reach '
+                f'({exc}). Move the path.'
+            ) from exc
+        for j, (angle, (lo, hi)) in enumerate(zip(q, PUMA560_JOINT_LIMITS_DEG)):
+            if not lo <= angle <= hi:
+                raise ConfigurationError(
+                    f'scenario {scenario.name!r}: joint {j + 1} reaches {angle:.1f} deg at '
+                    f't = {t:.3f} s, outside the PUMA 560 range [{lo:g}, {hi:g}] deg. Move the '
+                    f'path or the start point.'
+                )
+
+
+def check_scenario_stability(scenario: Scenario, command_delay_ticks: int = 0) -> LoopStability:
+    """Refuse a scenario whose sampled loop (payload-effective m_d, ZOH at T_e) is unstable.
+
+    Raises
+    ------
+    UnstableGainsError
+        With the spectral radius, where it was found and what to change.
+    """
+    verdict = scenario.stability(command_delay_ticks)
+    if not verdict.stable:
+        raise UnstableGainsError(
+            f'scenario {scenario.name!r} ({scenario.controller.kind}): the {verdict.describe()}. '
+            f'The continuous Routh check does not see this; lower k_p / k_i, or design the '
+            f'gains for the payload-effective m_d (see the *_tuned scenarios).'
+        )
+    return verdict
 
 
 def build_surface(params: Params) -> Surface:
@@ -213,6 +334,7 @@ def build_reference(params: Params) -> Reference:
             np.asarray(params['path.cos_amplitude_m']),
             np.asarray(params['path.sin_amplitude_m']),
             params['path.period_s'],
+            params['path.ramp_s'],
         )
     elif kind == 'surface_sweep':
         if not isinstance(surface, SineSurface):
@@ -238,12 +360,17 @@ def build_reference(params: Params) -> Reference:
     return Reference(path, force)
 
 
-def build_controller_config(params: Params) -> ControllerConfig:
-    """The controller settings, Routh-checked against the largest stated stiffness."""
+def build_controller_config(params: Params, check: bool = True) -> ControllerConfig:
+    """The controller settings, Routh-checked against the largest stated stiffness.
+
+    ``check=False`` skips the stability checks (studies of unstable gains only).
+    """
     gains = Gains(
         params['gains.md'], params['gains.kv'], params['gains.kp'], params['gains.ki']
     )
-    check_routh(gains, max(params['environment.stiffness_n_per_m']))
+    if check:
+        check_routh(gains, max(params['environment.stiffness_n_per_m']),
+                    params['control_period_s'])
     network = NetworkConfig(
         hidden_units=params['network.hidden_units'],
         learning_rate=params['network.learning_rate'],
@@ -292,8 +419,11 @@ def build_metrics_config(params: Params) -> MetricsConfig:
                          axis / norm)
 
 
-def build_scenario(node_params: Mapping[str, Params]) -> Scenario:
+def build_scenario(node_params: Mapping[str, Params], check: bool = True) -> Scenario:
     """A validated scenario from every node's parameters ({node: {name: value}}).
+
+    ``check=False`` skips the Routh and sampled-loop checks (for studies that map where
+    the loop is unstable); every other validation still applies.
 
     Raises
     ------
@@ -311,10 +441,13 @@ def build_scenario(node_params: Mapping[str, Params]) -> Scenario:
         plant=plant,
         environment=build_environment(plant_p),
         reference=build_reference(node_params['trajectory']),
-        controller=build_controller_config(node_params['controller']),
+        controller=build_controller_config(node_params['controller'], check),
         sensor=build_sensor_config(node_params['ft_sensor']),
         initial_position_m=np.asarray(plant_p['initial_position_m'], dtype=float),
         metrics=build_metrics_config(plant_p),
     )
     scenario.initial_joint_positions()  # refuses an unreachable start now, not mid-run
+    check_joint_limits(scenario)
+    if check:
+        check_scenario_stability(scenario)
     return scenario

@@ -160,7 +160,7 @@ class ViewState:
         frame = scene(self.geometry, self.surface, ns / _NS, q, x_d, f_e, f_d,
                       self.settings.force_scale_m_per_n)
         if self._frames is None:
-            from puma_force_ros.nodes.visual_conversions import MarkerFrames
+            from puma_force_ros.messages.markers import MarkerFrames
 
             self._frames = MarkerFrames(surface_mesh(
                 self.surface, frame.x, self.settings.surface_half_size_m,
@@ -206,11 +206,8 @@ class JointStateTf:
         """Decode one raw /joint_states message and write its /tf; bad messages are skipped."""
         from rclpy.serialization import deserialize_message
 
-        from puma_force_ros.nodes.conversions import (
-            MessageRejectedError,
-            joint_state_arrays,
-            stamp_ns,
-        )
+        from puma_force_ros.errors import MessageRejectedError
+        from puma_force_ros.messages.decode import joint_state_arrays, stamp_ns
 
         try:
             msg = deserialize_message(data, self._type)
@@ -253,7 +250,7 @@ class ViewWriter:
         """Write tick ``k`` (stamp ``ns`` [ns]): its /tf, and its markers on a frame tick."""
         from rclpy.serialization import serialize_message
 
-        from puma_force_ros.nodes.visual_conversions import robot_description_msg
+        from puma_force_ros.messages.markers import robot_description_msg
 
         if not self._description_written:
             text = robot_description(self.settings.tool_mass_kg)
@@ -268,7 +265,7 @@ class ViewWriter:
 
 def write_view(log: McapLogWriter, result: Any, settings: ViewSettings | None = None) -> None:
     """Write the view topics of a whole offline run (`SimulationResult`) into ``log``."""
-    from puma_force_ros.nodes.conversions import tick_ns
+    from puma_force_ros.messages.common import tick_ns
 
     scenario = result.scenario
     te = scenario.control_period_s

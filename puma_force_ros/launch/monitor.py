@@ -193,18 +193,17 @@ class RunMonitor:
 
     def metrics(self) -> dict[str, Any] | None:
         """The run's metrics over the complete ticks (None when there are fewer than two)."""
-        from puma_force_ros.core.metrics import metrics_from_signals
+        from puma_force_ros.core.metrics import scenario_metrics
 
         ticks = self.complete_ticks()
         if ticks.size < 2:
             return None
-        surface = self.scenario.environment.surface
         signals = {name: self.data[name][ticks] for name in ('f_e', 'f_d', 'x', 'x_d', 'v')}
-        signals['normal'] = np.array([surface.penetration(x)[1] for x in signals['x']])
         sc = self.scenario
-        m = metrics_from_signals(ticks * self.period_s, signals, sc.event_times(),
-                                 sc.metrics.force_band_n, sc.metrics.settle_window_s,
-                                 sc.metrics.free_axis)
+        saturations = plant_counter(self.diagnostics, ('saturations', 'torque_saturations'))
+        # The same function as simulate and report, so the three agree on every metric.
+        m = scenario_metrics(sc, ticks * self.period_s, signals,
+                             saturations if isinstance(saturations, int) else None)
         m['scenario'] = sc.name
         m['controller'] = sc.controller.kind
         m['saturations'] = plant_counter(self.diagnostics, ('saturations', 'torque_saturations'))

@@ -99,7 +99,8 @@ def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
 def routh_cross_check(values: Mapping[str, Any]) -> None:
     """Refuse controller gains that violate Routh for the largest stated stiffness."""
     gains = Gains(values['gains.md'], values['gains.kv'], values['gains.kp'], values['gains.ki'])
-    check_routh(gains, max(values['environment.stiffness_n_per_m']))
+    check_routh(gains, max(values['environment.stiffness_n_per_m']),
+                values['control_period_s'])
 
 
 def _describe(name: str, value: Any) -> str:

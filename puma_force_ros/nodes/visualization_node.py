@@ -12,7 +12,7 @@ Publishes
   simulated time, on the ticks `puma_force_ros.core.visual.is_frame_tick` selects, once the
   four inputs of that tick have arrived: the arm from the model's link frames, the surface
   patch, the desired and travelled paths, F_e and F_d arrows and the contact point (see
-  `puma_force_ros.nodes.visual_conversions`);
+  `puma_force_ros.messages.markers`);
 - ``/robot_description`` (std_msgs/String, transient local, depth 1): the URDF of
   `puma_force_ros.core.urdf`, once at start-up;
 - ``/diagnostics`` (1 Hz wall).
@@ -56,6 +56,7 @@ from puma_force_ros.io.view_log import (
     ViewSettings,
     ViewState,
 )
+from puma_force_ros.messages.markers import robot_description_msg
 from puma_force_ros.nodes.conversions import (
     TOPICS,
     MessageRejectedError,
@@ -69,7 +70,6 @@ from puma_force_ros.nodes.endpoints import QUEUED_BATCH, take_queued
 from puma_force_ros.nodes.node_parameters import NodeParameters
 from puma_force_ros.nodes.recorder_node import stamp_reader
 from puma_force_ros.nodes.runtime import Health, Rejections, run_node
-from puma_force_ros.nodes.visual_conversions import robot_description_msg
 
 __all__ = ['LISTEN_QOS', 'VisualizationNode', 'main']
 

@@ -31,7 +31,8 @@ from std_msgs.msg import ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from puma_force_ros.core.visual import Scene
-from puma_force_ros.nodes.conversions import BASE_FRAME, ns_to_stamp
+from puma_force_ros.messages.common import BASE_FRAME
+from puma_force_ros.messages.encode import ns_to_stamp
 
 __all__ = [
     'MARKER_NAMESPACES',
