@@ -50,8 +50,11 @@ def _spin_both(executor: Any, tool_executor: Any) -> Any:
 
 
 def test_tool_sees_nodes_topics_and_types(graph: Any, executor: Any) -> None:
-    from puma_force_ros.nodes.conversions import TOPICS
+    from puma_force_ros import graph as contract
 
+    # The topics of the four loop nodes running here (the recorder and the view are not).
+    TOPICS = {t.ros_name: t.type_name for t in contract.TOPIC_SPECS
+              if t.publisher in (*NODES, '*')}
     nodes, tool, tool_executor = graph
     both = _spin_both(executor, tool_executor)
 
