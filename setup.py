@@ -53,7 +53,7 @@ setup(
         # independent MCAP reader); rosbags also lets replay read rosbag2 directories of other
         # storage than MCAP.
         'test': ['pytest', 'pytest-timeout', 'hypothesis', 'scipy', 'rosbags', 'pymcap-cli',
-                 'ruff',
+                 'ruff', 'mypy',
                  'urdf-parser-py', 'dask', 'distributed', 'pillow'],
         # python -m puma_force_ros.sweep --scheduler ADDRESS (a Dask cluster)
         'sweep': ['dask', 'distributed'],

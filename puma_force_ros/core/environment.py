@@ -109,6 +109,9 @@ class Plane(Surface):
 
     point_m: np.ndarray
     normal: np.ndarray
+    # Unit normal and point as plain floats for the hot path, set in __post_init__.
+    _n: tuple[float, ...] = field(init=False, repr=False, compare=False)
+    _p: tuple[float, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         point = _vector3(self.point_m, 'plane point_m')

@@ -149,7 +149,8 @@ class NeuralCompensator:
         self, x_c: np.ndarray, xd_d: np.ndarray, xdd_d: np.ndarray, f_e: np.ndarray
     ) -> np.ndarray:
         """The scaled input vector (12,) from X_c [m], Xdot_d [m/s], Xddot_d [m/s^2], F_e [N]."""
-        return np.concatenate((x_c, xd_d, xdd_d, f_e)) * self._scale
+        out: np.ndarray = np.concatenate((x_c, xd_d, xdd_d, f_e)) * self._scale
+        return out
 
     def forward(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Hidden outputs Y (n_H,) and the bounded output phi (3,) [N] for scaled input x."""

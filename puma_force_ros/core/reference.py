@@ -197,7 +197,7 @@ class SurfaceSweepPath(Path):
     @property
     def duration_s(self) -> float:
         """Time to reach the end point [s]."""
-        return abs(self.end_z_m - self.start_m[2]) / self.speed_m_per_s
+        return float(abs(self.end_z_m - self.start_m[2]) / self.speed_m_per_s)
 
     def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         z0 = float(self.start_m[2])
@@ -251,8 +251,10 @@ class ForceReference:
         if self.magnitude_n == 0.0:
             return np.zeros(3)
         if self.surface is not None:
-            return self.magnitude_n * self.surface.normal_at(x_d)
-        return self.magnitude_n * self.direction
+            out: np.ndarray = self.magnitude_n * self.surface.normal_at(x_d)
+            return out
+        assert self.direction is not None  # set in __post_init__ when there is no surface
+        return self.magnitude_n * np.asarray(self.direction)
 
 
 @dataclass(frozen=True)

@@ -104,4 +104,5 @@ class FtSensorModel:
         else:
             self._state = self._state + self._alpha * (f - self._state)
         self._line.append(self._state)
-        return self._line[0].copy()
+        out: np.ndarray = self._line[0].copy()
+        return out

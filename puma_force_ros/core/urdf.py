@@ -105,7 +105,7 @@ def matrix_to_rpy(rot: np.ndarray) -> tuple[float, float, float]:
     return math.atan2(r[2, 1], r[2, 2]), pitch, math.atan2(r[1, 0], r[0, 0])
 
 
-def _fmt(values: Sequence[float]) -> str:
+def _fmt(values: Sequence[float] | np.ndarray) -> str:
     # repr of a float round-trips exactly, so the file carries the model's numbers to the bit.
     return ' '.join(repr(float(v) + 0.0) for v in values)
 
@@ -120,7 +120,7 @@ def _inertial(link: ET.Element, mass: float, com: np.ndarray, tensor: np.ndarray
     ET.SubElement(inertial, 'origin', xyz=_fmt(com), rpy='0.0 0.0 0.0')
     ET.SubElement(inertial, 'mass', value=repr(float(mass)))
     t = np.asarray(tensor, dtype=float)
-    ET.SubElement(inertial, 'inertia', **{
+    ET.SubElement(inertial, 'inertia', {
         'ixx': repr(float(t[0, 0])), 'ixy': repr(float(t[0, 1])), 'ixz': repr(float(t[0, 2])),
         'iyy': repr(float(t[1, 1])), 'iyz': repr(float(t[1, 2])), 'izz': repr(float(t[2, 2])),
     })
@@ -131,7 +131,7 @@ def _visual(link: ET.Element, name: str, transform: np.ndarray, shape: str,
     visual = ET.SubElement(link, 'visual', name=name)
     _origin(visual, transform)
     geometry = ET.SubElement(visual, 'geometry')
-    ET.SubElement(geometry, shape, **{k: repr(float(v)) for k, v in size.items()})
+    ET.SubElement(geometry, shape, {k: repr(float(v)) for k, v in size.items()})
     material = ET.SubElement(visual, 'material', name=f'{name}_colour')
     ET.SubElement(material, 'color', rgba=rgba)
 

@@ -129,7 +129,8 @@ class ArmGeometry:
 
     def wrist_centre(self, q: np.ndarray) -> np.ndarray:
         """Return the controlled point X (3,) [m] in ``base_link``."""
-        return self.skeleton(q)[-1]
+        out: np.ndarray = self.skeleton(q)[-1]
+        return out
 
 
 def _tangent_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -231,7 +232,8 @@ class Scene:
     @property
     def x(self) -> np.ndarray:
         """The wrist centre X (3,) [m]."""
-        return self.skeleton[-1]
+        out: np.ndarray = self.skeleton[-1]
+        return out
 
 
 def scene(geometry: ArmGeometry, surface: Surface, t_s: float, q: np.ndarray,
