@@ -39,3 +39,11 @@ class MessageRejectedError(PumaForceError, ValueError):
 
 class PlantDivergedError(PumaForceError, ArithmeticError):
     """The plant's integration left the finite numbers; the step was not applied."""
+
+
+class UnreachablePoseError(PumaForceError, ValueError):
+    """A Cartesian target lies outside the arm's workspace (or is not finite)."""
+
+
+class SingularPoseError(PumaForceError, ValueError):
+    """A joint configuration is (too close to) a kinematic singularity for the request."""

@@ -74,16 +74,19 @@ poses where ``|det J| / (a2 L3 (a2 + L3)) < SINGULARITY_TOLERANCE = 1e-3`` (the 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 import math
 import numbers
+from typing import NamedTuple
 
 import numpy as np
 
 from puma_force_ros.core import puma560
 from puma_force_ros.core.puma560 import A_M, D_M, REFLECTED_ROTOR_INERTIA_KG_M2
+from puma_force_ros.errors import ConfigurationError, SingularPoseError, UnreachablePoseError
 
-__all__ = ['SINGULARITY_TOLERANCE', 'ArmParameters', 'Puma3Arm']
+__all__ = ['SINGULARITY_TOLERANCE', 'ArmParameters', 'DynamicsTerms', 'ForceFloats', 'Puma3Arm']
 
 #: Lower bound of the normalised |det J| accepted by `Puma3Arm.cartesian_terms` [-].
 SINGULARITY_TOLERANCE = 1e-3
@@ -102,6 +105,50 @@ _REACH_MIN = abs(_A2 - _L3)
 _DET_SCALE = _A2 * _L3 * (_A2 + _L3)
 
 
+class DynamicsTerms(NamedTuple):
+    """The closed-form terms `Puma3Arm._mcg` returns, on floats (M does not depend on q1).
+
+    Attributes
+    ----------
+    m11, m12, m13, m22, m23, m33 : float
+        The unique entries of the inertia matrix M(q) [kg m^2].
+    cq1, cq2, cq3 : float
+        The velocity-product torque C(q, qd) qd [N m].
+    g2, g3 : float
+        Gravity torque on joints 2 and 3 [N m] (g1 = 0).
+    d11, d12, p : float
+        dM/dq2 = [[d11, d12, p], [d12, 0, 0], [p, 0, 0]] [kg m^2/rad].
+    e11, qq : float
+        dM/dq3 = [[e11, p, p], [p, 2 qq, qq], [p, qq, 0]] [kg m^2/rad].
+    """
+
+    m11: float
+    m12: float
+    m13: float
+    m22: float
+    m23: float
+    m33: float
+    cq1: float
+    cq2: float
+    cq3: float
+    g2: float
+    g3: float
+    d11: float
+    d12: float
+    p: float
+    e11: float
+    qq: float
+
+
+# Building the named tuple through tuple.__new__ skips the generated keyword-aware __new__,
+# which would double the cost of the model's hottest call.
+_new_tuple = tuple.__new__
+
+#: Signature of the contact-force callback of `Puma3Arm.accel_contact_floats`:
+#: wrist-centre position (x, y, z) [m] -> force on the environment (fx, fy, fz) [N].
+ForceFloats = Callable[[float, float, float], tuple[float, float, float]]
+
+
 def _vec3(x: np.ndarray, name: str) -> list[float]:
     """Return the three entries of ``x`` as Python floats, checking the shape (3,)."""
     if type(x) is np.ndarray and x.dtype == _F64 and x.shape == (3,):
@@ -110,11 +157,6 @@ def _vec3(x: np.ndarray, name: str) -> list[float]:
     if a.shape != (3,):
         raise ValueError(f'{name} must have shape (3,), got an array of shape {a.shape}.')
     return a.tolist()
-
-
-def _sign(v: float) -> float:
-    """Return sign(v) as np.sign does for finite floats: -1.0, 0.0 or 1.0."""
-    return 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
 
 
 def _wrap(angle: float) -> float:
@@ -142,8 +184,9 @@ class ArmParameters:
 
     Raises
     ------
-    ValueError
-        If a value is not finite, is negative, or a tuple does not have 3 entries.
+    ConfigurationError
+        If a value is not finite, is negative, or a tuple does not have 3 entries
+        (a `ValueError` too).
     """
 
     tool_mass_kg: float = 2.0
@@ -156,25 +199,26 @@ class ArmParameters:
         for name in ('tool_mass_kg', 'gravity_m_per_s2'):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real):
-                raise ValueError(f'{name} must be a real number, got {value!r}.')
+                raise ConfigurationError(f'{name} must be a real number, got {value!r}.')
             if not math.isfinite(value) or value < 0.0:
-                raise ValueError(f'{name} must be finite and >= 0, got {value!r}.')
+                raise ConfigurationError(f'{name} must be finite and >= 0, got {value!r}.')
             object.__setattr__(self, name, float(value))
         if not isinstance(self.include_rotor_inertia, (bool, np.bool_)):
-            raise ValueError('include_rotor_inertia must be a bool, got '
-                             f'{self.include_rotor_inertia!r}.')
+            raise ConfigurationError('include_rotor_inertia must be a bool (true or false), '
+                                     f'got {self.include_rotor_inertia!r}.')
         object.__setattr__(self, 'include_rotor_inertia', bool(self.include_rotor_inertia))
         for name in ('viscous_friction_n_m_s', 'coulomb_friction_n_m'):
             value = getattr(self, name)
             try:
                 entries = tuple(float(v) for v in value)
             except (TypeError, ValueError):
-                raise ValueError(f'{name} must be a sequence of 3 numbers, got {value!r}.'
-                                 ) from None
+                raise ConfigurationError(
+                    f'{name} must be a sequence of 3 numbers, got {value!r}.') from None
             if len(entries) != 3:
-                raise ValueError(f'{name} must have 3 entries (one per joint), got {value!r}.')
+                raise ConfigurationError(
+                    f'{name} must have 3 entries (one per joint), got {value!r}.')
             if not all(math.isfinite(v) and v >= 0.0 for v in entries):
-                raise ValueError(f'{name} must hold finite values >= 0, got {value!r}.')
+                raise ConfigurationError(f'{name} must hold finite values >= 0, got {value!r}.')
             object.__setattr__(self, name, entries)
 
 
@@ -237,6 +281,27 @@ class Puma3Arm:
     def params(self) -> ArmParameters:
         """The parameters the model was built with."""
         return self._params
+
+    def lumped_constants(self) -> dict[str, float]:
+        """Return every constant the closed form uses, by name (for a compiled kernel).
+
+        Lengths [m], masses [kg], first moments [kg m], inertias [kg m^2], gravity terms
+        [N], friction [N m s/rad] and [N m]; the names follow the attributes of the model.
+        """
+        i2, i3 = self._i2, self._i3
+        fv, fc = self._fv, self._fc
+        return {
+            'a2': _A2, 'a3': _A3, 'd4': _D4, 'd23': _D23,
+            'm2': self._m2, 'cx2': self._cx2, 'cy2': self._cy2,
+            'i2xx': i2[0], 'i2yy': i2[1], 'i2xy': i2[2], 'i2xz': i2[3], 'i2yz': i2[4],
+            'm2h2': self._m2h2,
+            'm3': self._m3, 'ex': self._ex, 'ey': self._ey,
+            'i3xx': i3[0], 'i3yy': i3[1], 'i3xy': i3[2], 'i3xz': i3[3], 'i3yz': i3[4],
+            'm3h3': self._m3h3, 'm3a2': self._m3a2,
+            'm11c': self._m11c, 'm22c': self._m22c, 'm23c': self._m23c, 'm33c': self._m33c,
+            'g_m2': self._g_m2, 'g_m3': self._g_m3,
+            'fv1': fv[0], 'fv2': fv[1], 'fv3': fv[2], 'fc1': fc[0], 'fc2': fc[1], 'fc3': fc[2],
+        }
 
     # ------------------------------------------------------------------ kinematics
 
@@ -314,27 +379,27 @@ class Puma3Arm:
 
         Raises
         ------
-        ValueError
-            If ``x`` is out of reach.
+        UnreachablePoseError
+            If ``x`` is out of reach or not finite (a `ValueError` too).
         """
         px, py, pz = _vec3(x, 'x')
         horizontal2 = px * px + py * py
         point = f'({px:.6g}, {py:.6g}, {pz:.6g}) m'
         if not all(math.isfinite(v) for v in (px, py, pz)):
-            raise ValueError(f'The wrist-centre target {point} is not finite.')
+            raise UnreachablePoseError(f'The wrist-centre target {point} is not finite.')
         if horizontal2 < _D23 * _D23:
-            raise ValueError(
+            raise UnreachablePoseError(
                 f'The wrist-centre target {point} is out of reach: its distance from joint '
                 f'axis 1 is {math.sqrt(horizontal2):.4f} m, less than the shoulder offset '
-                f'd2 + d3 = {_D23:.4f} m.')
+                f'd2 + d3 = {_D23:.4f} m. Move the target further from the base axis.')
         rho = math.sqrt(horizontal2 - _D23 * _D23)
         reach = math.hypot(rho, pz)
         cos_psi = (reach * reach - _A2 * _A2 - _L3 * _L3) / (2.0 * _A2 * _L3)
         if not -1.0 - 1e-12 <= cos_psi <= 1.0 + 1e-12:
-            raise ValueError(
+            raise UnreachablePoseError(
                 f'The wrist-centre target {point} is out of reach: its distance from the '
                 f'shoulder in the arm plane is {reach:.4f} m, outside the reachable range '
-                f'[{_REACH_MIN:.4f}, {_REACH_MAX:.4f}] m.')
+                f'[{_REACH_MIN:.4f}, {_REACH_MAX:.4f}] m. Move the target into that range.')
         psi = -math.acos(min(1.0, max(-1.0, cos_psi)))
         q1 = math.atan2(py, px) - math.atan2(_D23, rho)
         q2 = math.atan2(-pz, rho) - math.atan2(_L3 * math.sin(psi), _A2 + _L3 * math.cos(psi))
@@ -344,12 +409,15 @@ class Puma3Arm:
     # ------------------------------------------------------------------ dynamics
 
     def _mcg(self, q2: float, q3: float, qd1: float, qd2: float,
-             qd3: float) -> tuple[float, ...]:
+             qd3: float) -> DynamicsTerms:
         """Return M (6 unique entries), C qd (3), g2, g3 (g1 = 0), and the dM/dq entries
-        (d11, d12, p, e11, qq) as floats (see `_inertia_derivatives`)."""
-        s2, c2 = math.sin(q2), math.cos(q2)
-        s3, c3 = math.sin(q3), math.cos(q3)
-        s23, c23 = math.sin(q2 + q3), math.cos(q2 + q3)
+        (d11, d12, p, e11, qq) as floats (see `DynamicsTerms`)."""
+        return self._mcg_trig(math.sin(q2), math.cos(q2), math.sin(q3), math.cos(q3),
+                              math.sin(q2 + q3), math.cos(q2 + q3), qd1, qd2, qd3)
+
+    def _mcg_trig(self, s2: float, c2: float, s3: float, c3: float, s23: float, c23: float,
+                  qd1: float, qd2: float, qd3: float) -> DynamicsTerms:
+        """`_mcg` from the sines and cosines of q2, q3 and q2 + q3."""
         ex, ey = self._ex, self._ey
         m2, m3 = self._m2, self._m3
 
@@ -406,7 +474,9 @@ class Puma3Arm:
 
         g2 = -(self._g_m2 * rho2 + self._g_m3 * rho3)
         g3 = -self._g_m3 * u
-        return m11, m12, m13, m22, m23, m33, cq1, cq2, cq3, g2, g3, d11, d12, p, e11, qq
+        return _new_tuple(DynamicsTerms,  # type: ignore[no-any-return]
+                          (m11, m12, m13, m22, m23, m33, cq1, cq2, cq3, g2, g3,
+                           d11, d12, p, e11, qq))
 
     def inertia(self, q: np.ndarray) -> np.ndarray:
         """Return the (3, 3) symmetric positive definite inertia matrix M(q) [kg m^2].
@@ -553,6 +623,16 @@ class Puma3Arm:
         return (np.array((c1 * rho - s1 * _D23, s1 * rho + c1 * _D23, zeta)),
                 np.array((c1 * b1 - s1 * b2, s1 * b1 + c1 * b2, -rho * qd2 - u * qd3)))
 
+    def _trig(self, q1: float, q2: float, q3: float) -> tuple[float, ...]:
+        """Return (s2, c2, s3, c3, s23, c23, c1, s1, rho, zeta, u, w): the sines and cosines
+        `_mcg_trig` needs and the wrist-centre terms of `_wrist`, each computed once."""
+        s2, c2 = math.sin(q2), math.cos(q2)
+        s23, c23 = math.sin(q2 + q3), math.cos(q2 + q3)
+        u = _A3 * c23 + _D4 * s23
+        w = _D4 * c23 - _A3 * s23
+        return (s2, c2, math.sin(q3), math.cos(q3), s23, c23, math.cos(q1), math.sin(q1),
+                _A2 * c2 + u, w - _A2 * s2, u, w)
+
     def task_torque(self, q: np.ndarray, qd: np.ndarray, xdd: np.ndarray,
                     f_ff: np.ndarray | None = None) -> np.ndarray:
         """Return the torque (3,) [N m] giving the wrist centre the acceleration ``xdd``.
@@ -573,17 +653,27 @@ class Puma3Arm:
 
         Raises
         ------
-        ValueError
-            At a singular pose (det J = 0).
+        SingularPoseError
+            At a singular pose (det J = 0); a `ValueError` too.
         """
         q1, q2, q3 = _vec3(q, 'q')
         qd1, qd2, qd3 = _vec3(qd, 'qd')
-        a1, a2, a3 = (np.asarray(xdd, dtype=float) - self.jdot_qd(q, qd)).tolist()
-        c1, s1, rho, zeta, u, w = self._wrist(q1, q2, q3)
+        x1, x2, x3 = _vec3(xdd, 'xdd')
+        s2, c2, s3, c3, s23, c23, c1, s1, rho, zeta, u, w = self._trig(q1, q2, q3)
+        # a = xdd - Jdot qd, Jdot qd written as in `jdot_qd`
+        qd23 = qd2 + qd3
+        rho_d = zeta * qd2 + w * qd3
+        zeta_d = -rho * qd2 - u * qd3
+        rho_dd = zeta_d * qd2 - u * qd23 * qd3
+        zeta_dd = -rho_d * qd2 - w * qd23 * qd3
+        ax = rho_dd - rho * qd1 * qd1
+        ay = 2.0 * rho_d * qd1 - _D23 * qd1 * qd1
+        a1, a2, a3 = x1 - (c1 * ax - s1 * ay), x2 - (s1 * ax + c1 * ay), x3 - zeta_dd
         det2 = w * rho - zeta * u
         if rho == 0.0 or det2 == 0.0:
-            raise ValueError(
-                f'The pose q = ({q1:.6g}, {q2:.6g}, {q3:.6g}) rad is singular: J has no inverse.'
+            raise SingularPoseError(
+                f'The pose q = ({q1:.6g}, {q2:.6g}, {q3:.6g}) rad is singular: J has no '
+                'inverse. Keep the wrist centre off joint axis 1 and the elbow bent.'
             )
         # y = J^-1 a with J = Rz(q1) B (see task_state)
         b1 = c1 * a1 + s1 * a2
@@ -592,7 +682,8 @@ class Puma3Arm:
         r = b1 + _D23 * y1
         y2 = (-u * r - w * a3) / det2
         y3 = (zeta * a3 + rho * r) / det2
-        m11, m12, m13, m22, m23, m33, cq1, cq2, cq3, g2, g3 = self._mcg(q2, q3, qd1, qd2, qd3)[:11]
+        m11, m12, m13, m22, m23, m33, cq1, cq2, cq3, g2, g3 = self._mcg_trig(
+            s2, c2, s3, c3, s23, c23, qd1, qd2, qd3)[:11]
         t1 = m11 * y1 + m12 * y2 + m13 * y3 + cq1
         t2 = m12 * y1 + m22 * y2 + m23 * y3 + cq2 + g2
         t3 = m13 * y1 + m23 * y2 + m33 * y3 + cq3 + g3
@@ -618,13 +709,42 @@ class Puma3Arm:
         Arguments are q [rad], qd [rad/s], tau [N m] and f_ext [N] component by component;
         returns qdd [rad/s^2].
         """
-        m11, m12, m13, m22, m23, m33, cq1, cq2, cq3, g2, g3 = self._mcg(q2, q3, qd1, qd2, qd3)[:11]
+        return self._solve(*self._trig(q1, q2, q3), qd1, qd2, qd3, t1, t2, t3, fx, fy, fz)
+
+    def accel_contact_floats(self, q1: float, q2: float, q3: float, qd1: float, qd2: float,
+                             qd3: float, t1: float, t2: float, t3: float,
+                             force: ForceFloats) -> tuple[float, float, float]:
+        """`accel_floats` with the external force taken from the wrist-centre position.
+
+        ``force(x, y, z)`` maps the wrist centre [m] to the force it exerts on the
+        environment [N]; the sines and cosines of the pose are computed once for both.
+        Returns qdd [rad/s^2].
+        """
+        s2, c2 = math.sin(q2), math.cos(q2)
+        s23, c23 = math.sin(q2 + q3), math.cos(q2 + q3)
+        c1, s1 = math.cos(q1), math.sin(q1)
+        u = _A3 * c23 + _D4 * s23
+        w = _D4 * c23 - _A3 * s23
+        rho = _A2 * c2 + u
+        zeta = w - _A2 * s2
+        fx, fy, fz = force(c1 * rho - s1 * _D23, s1 * rho + c1 * _D23, zeta)
+        return self._solve(s2, c2, math.sin(q3), math.cos(q3), s23, c23, c1, s1, rho, zeta,
+                           u, w, qd1, qd2, qd3, t1, t2, t3, fx, fy, fz)
+
+    def _solve(self, s2: float, c2: float, s3: float, c3: float, s23: float, c23: float,
+               c1: float, s1: float, rho: float, zeta: float, u: float, w: float, qd1: float,
+               qd2: float, qd3: float, t1: float, t2: float, t3: float, fx: float, fy: float,
+               fz: float) -> tuple[float, float, float]:
+        """Forward dynamics from the terms of `_trig`: qdd [rad/s^2] by a 3x3 Cholesky."""
+        m11, m12, m13, m22, m23, m33, cq1, cq2, cq3, g2, g3 = self._mcg_trig(
+            s2, c2, s3, c3, s23, c23, qd1, qd2, qd3)[:11]
         fv, fc = self._fv, self._fc
-        b1 = t1 - cq1 - fv[0] * qd1 - fc[0] * _sign(qd1)
-        b2 = t2 - cq2 - g2 - fv[1] * qd2 - fc[1] * _sign(qd2)
-        b3 = t3 - cq3 - g3 - fv[2] * qd3 - fc[2] * _sign(qd3)
+        b1 = t1 - cq1 - fv[0] * qd1 - fc[0] * (1.0 if qd1 > 0.0 else (-1.0 if qd1 < 0.0 else 0.0))
+        b2 = (t2 - cq2 - g2 - fv[1] * qd2
+              - fc[1] * (1.0 if qd2 > 0.0 else (-1.0 if qd2 < 0.0 else 0.0)))
+        b3 = (t3 - cq3 - g3 - fv[2] * qd3
+              - fc[2] * (1.0 if qd3 > 0.0 else (-1.0 if qd3 < 0.0 else 0.0)))
         if fx != 0.0 or fy != 0.0 or fz != 0.0:
-            c1, s1, rho, zeta, u, w = self._wrist(q1, q2, q3)
             fl1 = c1 * fx + s1 * fy
             fl2 = c1 * fy - s1 * fx
             b1 -= rho * fl2 - _D23 * fl1
@@ -703,8 +823,8 @@ class Puma3Arm:
 
         Raises
         ------
-        ValueError
-            If the normalised |det J| is below `SINGULARITY_TOLERANCE`.
+        SingularPoseError
+            If the normalised |det J| is below `SINGULARITY_TOLERANCE` (a `ValueError` too).
         """
         q_ = _vec3(q, 'q')
         qd_ = _vec3(qd, 'qd')
@@ -715,10 +835,11 @@ class Puma3Arm:
         det = rho * (zeta * u - w * rho)
         measure = abs(det) / _DET_SCALE
         if measure < SINGULARITY_TOLERANCE:
-            raise ValueError(
+            raise SingularPoseError(
                 f'The pose q = ({q_[0]:.6g}, {q_[1]:.6g}, {q_[2]:.6g}) rad is too close to a '
                 f'singularity for the Cartesian model: normalised |det J| = {measure:.3g} '
-                f'< {SINGULARITY_TOLERANCE:g}.')
+                f'< {SINGULARITY_TOLERANCE:g}. Keep the wrist centre off joint axis 1 and '
+                'the elbow bent.')
         jac = np.array(jl)
         (a, b, c), (d, e, f), (g, h, i) = jl
         # Adjugate / det; the transpose of J^-1 is what is needed below.

@@ -6,18 +6,38 @@ The torque is held constant over each control period (zero-order hold) and the s
 advanced by ``n = T_e / h`` fixed steps of the chosen integrator. Torques are saturated at
 the configured limits; a non-finite torque is refused and a non-finite state is never
 accepted (``PlantDivergedError``).
+
+Stiffness switches
+------------------
+k_e(t) is piecewise constant, so the right-hand side jumps at each switch time. Every step
+(or part of a step) is integrated with the stiffness in force over its whole interval: a
+switch that falls inside a step splits it there into two shorter steps, and a switch on a
+step boundary (to within 1e-9 h) belongs to the step after it. RK4 thus keeps its fourth
+order across the switches (evaluating each stage at its own time would give the last stage
+of the step that ends on a switch the new stiffness: a first-order error at each switch).
+
+Integration paths
+-----------------
+The inner loop runs either in plain Python floats or in the compiled C kernel of
+`puma_force_ros.core.plant_kernel` (same arithmetic in the same order, same numbers); the
+``kernel`` argument or ``$PUMA_FORCE_ROS_KERNEL`` chooses ('auto', 'compiled', 'python').
 """
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from dataclasses import dataclass
 import math
 
 import numpy as np
 
+from puma_force_ros.core import plant_kernel
 from puma_force_ros.core.environment import Contact, ContactEnvironment
 from puma_force_ros.core.model import ArmParameters, Puma3Arm
 from puma_force_ros.errors import ConfigurationError, PlantDivergedError
+
+# A switch this close to a step boundary (relative to h) is taken to lie on it.
+_SWITCH_TOLERANCE = 1e-9
 
 __all__ = ['INTEGRATORS', 'Plant', 'PlantConfig']
 
@@ -71,6 +91,15 @@ class Plant:
         The true surface and stiffness.
     q0, qd0 : array_like, (3,)
         Initial joint positions [rad] and velocities [rad/s].
+    kernel : {'auto', 'compiled', 'python'} or None
+        Integration path (see the module docstring); None reads ``$PUMA_FORCE_ROS_KERNEL``
+        (default 'auto').
+
+    Raises
+    ------
+    ConfigurationError
+        When ``kernel`` is unknown, or is 'compiled' and the kernel cannot be used (the
+        message says why).
     """
 
     def __init__(
@@ -79,11 +108,24 @@ class Plant:
         environment: ContactEnvironment,
         q0: np.ndarray,
         qd0: np.ndarray | None = None,
+        kernel: str | None = None,
     ) -> None:
         self._config = config
         self._arm = Puma3Arm(config.arm)
         self._env = environment
         self._limit = np.asarray(config.torque_limit_n_m)
+        self._switches = environment.stiffness.event_times()
+        self._stepper: plant_kernel.CompiledStepper | None = None
+        self.kernel_note = ''
+        choice = plant_kernel.requested_kernel(kernel)
+        if choice != 'python':
+            self._stepper, self.kernel_note = plant_kernel.compiled_stepper(
+                self._arm.lumped_constants(), environment.surface, environment.unilateral,
+                config.integrator)
+            if self._stepper is None and choice == 'compiled':
+                raise ConfigurationError(
+                    f'the compiled plant kernel is not available: {self.kernel_note} '
+                    f"Use kernel 'auto' or 'python' ({plant_kernel.KERNEL_ENV}).")
         self.saturations = 0
         self.reset(q0, qd0)
 
@@ -96,6 +138,11 @@ class Plant:
     def arm(self) -> Puma3Arm:
         """The true arm model."""
         return self._arm
+
+    @property
+    def kernel(self) -> str:
+        """The integration path in use: 'compiled' or 'python' (`kernel_note` says why)."""
+        return 'python' if self._stepper is None else 'compiled'
 
     @property
     def environment(self) -> ContactEnvironment:
@@ -146,58 +193,113 @@ class Plant:
             When the integration leaves the finite numbers (the state is left as it was).
         """
         tau = np.asarray(tau, dtype=float)
-        if tau.shape != (3,) or not np.isfinite(tau).all():
+        if tau.shape != (3,):
             raise ValueError(f'joint torque must be a finite 3-vector [N m], got {tau!r}.')
-        tau = self.saturate(tau)
+        # Checks and saturation on floats: numpy's per-call cost on 3-vectors is several
+        # times the compiled integration itself.
+        r1, r2, r3 = tau.tolist()
+        if not (math.isfinite(r1) and math.isfinite(r2) and math.isfinite(r3)):
+            raise ValueError(f'joint torque must be a finite 3-vector [N m], got {tau!r}.')
+        l1, l2, l3 = self._config.torque_limit_n_m
+        t1, t2, t3 = min(max(r1, -l1), l1), min(max(r2, -l2), l2), min(max(r3, -l3), l3)
+        if t1 != r1 or t2 != r2 or t3 != r3:
+            self.saturations += 1
         h = self._config.step_s
         n = max(1, round(duration_s / h))
-        # The inner loop runs on plain floats: numpy's per-call overhead on 3-vectors would
-        # cost several times the model itself.
-        q1, q2, q3 = self.q.tolist()
-        v1, v2, v3 = self.qd.tolist()
-        t1, t2, t3 = tau.tolist()
-        wrist = self._arm.wrist_floats
-        accel = self._arm.accel_floats
-        force = self._env.force_floats
-
-        def f(t: float, a1: float, a2: float, a3: float, b1: float, b2: float,
-              b3: float) -> tuple[float, float, float]:
-            fx, fy, fz = force(t, *wrist(a1, a2, a3))
-            return accel(a1, a2, a3, b1, b2, b3, t1, t2, t3, fx, fy, fz)
-
         k0 = self._step_index
-        if self._config.integrator == 'rk4':
-            h2, h6 = 0.5 * h, h / 6.0
-            for i in range(n):
-                t = (k0 + i) * h
-                a1, a2, a3 = f(t, q1, q2, q3, v1, v2, v3)
-                p1, p2, p3 = q1 + h2 * v1, q2 + h2 * v2, q3 + h2 * v3
-                u1, u2, u3 = v1 + h2 * a1, v2 + h2 * a2, v3 + h2 * a3
-                b1, b2, b3 = f(t + h2, p1, p2, p3, u1, u2, u3)
-                r1, r2, r3 = q1 + h2 * u1, q2 + h2 * u2, q3 + h2 * u3
-                w1, w2, w3 = v1 + h2 * b1, v2 + h2 * b2, v3 + h2 * b3
-                c1, c2, c3 = f(t + h2, r1, r2, r3, w1, w2, w3)
-                s1, s2, s3 = q1 + h * w1, q2 + h * w2, q3 + h * w3
-                z1, z2, z3 = v1 + h * c1, v2 + h * c2, v3 + h * c3
-                d1, d2, d3 = f(t + h, s1, s2, s3, z1, z2, z3)
-                q1 += h6 * (v1 + 2.0 * u1 + 2.0 * w1 + z1)
-                q2 += h6 * (v2 + 2.0 * u2 + 2.0 * w2 + z2)
-                q3 += h6 * (v3 + 2.0 * u3 + 2.0 * w3 + z3)
-                v1 += h6 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
-                v2 += h6 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
-                v3 += h6 * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+        pieces = self._pieces(k0, n)
+        state = [*self.q.tolist(), *self.qd.tolist()]
+        if self._stepper is not None:
+            state = self._stepper.run(state, pieces, t1, t2, t3)
         else:
-            for i in range(n):
-                a1, a2, a3 = f((k0 + i) * h, q1, q2, q3, v1, v2, v3)
-                v1, v2, v3 = v1 + h * a1, v2 + h * a2, v3 + h * a3
-                q1, q2, q3 = q1 + h * v1, q2 + h * v2, q3 + h * v3
-        q, qd = np.array((q1, q2, q3)), np.array((v1, v2, v3))
+            state = self._integrate_python(state, pieces, t1, t2, t3)
         t = (k0 + n) * h
-        if not (np.isfinite(q).all() and np.isfinite(qd).all()):
+        if not all(map(math.isfinite, state)):
             raise PlantDivergedError(
-                f'the plant state became non-finite at t = {t:.6f} s under tau = {tau}; '
-                'the step was not applied. Check the gains and the torque limits.'
+                f'the plant state became non-finite at t = {t:.6f} s under tau = '
+                f'{[t1, t2, t3]}; the step was not applied. Check the gains and the torque '
+                'limits.'
             )
-        self.q, self.qd, self.t = q, qd, t
+        self.q, self.qd, self.t = np.array(state[:3]), np.array(state[3:]), t
         self._step_index = k0 + n
-        return tau
+        return np.array((t1, t2, t3))
+
+    def _pieces(self, k0: int, n: int) -> list[tuple[int, float, float]]:
+        """Split steps k0 .. k0 + n - 1 into runs of (steps, step [s], stiffness [N/m]).
+
+        Usually one run of n steps; a switch inside a step splits that step in two (see the
+        module docstring). The stiffness of a run is k_e at the middle of its first step,
+        which lies inside the interval where that stiffness holds.
+        """
+        h = self._config.step_s
+        at = self._env.stiffness.at
+        switches = self._switches
+        tol = _SWITCH_TOLERANCE * h
+        t0 = k0 * h
+        first = bisect_right(switches, t0 + tol)
+        if first == len(switches) or switches[first] >= (k0 + n) * h - tol:
+            return [(n, h, at(t0 + 0.5 * h))]
+        pieces: list[tuple[int, float, float]] = []
+        for i in range(k0, k0 + n):
+            ta, tb = i * h, (i + 1) * h
+            j = bisect_right(switches, ta + tol)
+            cuts = []
+            while j < len(switches) and switches[j] < tb - tol:
+                cuts.append(switches[j])
+                j += 1
+            if not cuts:
+                ke = at(ta + 0.5 * h)
+                if pieces and pieces[-1][1] == h and pieces[-1][2] == ke:
+                    pieces[-1] = (pieces[-1][0] + 1, h, ke)
+                else:
+                    pieces.append((1, h, ke))
+                continue
+            edges = [ta, *cuts, tb]
+            for a, b in zip(edges, edges[1:]):
+                pieces.append((1, b - a, at(0.5 * (a + b))))
+        return pieces
+
+    def _integrate_python(self, state: list[float], pieces: list[tuple[int, float, float]],
+                          t1: float, t2: float, t3: float) -> list[float]:
+        """The inner loop on plain floats (numpy's per-call overhead on 3-vectors would cost
+        several times the model itself); the compiled kernel is its transcription."""
+        q1, q2, q3, v1, v2, v3 = state
+        accel = self._arm.accel_contact_floats
+        penetration = self._env.surface.penetration_floats
+        unilateral = self._env.unilateral
+        rk4 = self._config.integrator == 'rk4'
+        for n, h, ke in pieces:
+
+            def force(x: float, y: float, z: float,
+                      ke: float = ke) -> tuple[float, float, float]:
+                depth, nx, ny, nz = penetration(x, y, z)
+                if depth <= 0.0 and unilateral:
+                    return 0.0, 0.0, 0.0
+                f = ke * depth
+                return f * nx, f * ny, f * nz
+
+            if rk4:
+                h2, h6 = 0.5 * h, h / 6.0
+                for _ in range(n):
+                    a1, a2, a3 = accel(q1, q2, q3, v1, v2, v3, t1, t2, t3, force)
+                    p1, p2, p3 = q1 + h2 * v1, q2 + h2 * v2, q3 + h2 * v3
+                    u1, u2, u3 = v1 + h2 * a1, v2 + h2 * a2, v3 + h2 * a3
+                    b1, b2, b3 = accel(p1, p2, p3, u1, u2, u3, t1, t2, t3, force)
+                    r1, r2, r3 = q1 + h2 * u1, q2 + h2 * u2, q3 + h2 * u3
+                    w1, w2, w3 = v1 + h2 * b1, v2 + h2 * b2, v3 + h2 * b3
+                    c1, c2, c3 = accel(r1, r2, r3, w1, w2, w3, t1, t2, t3, force)
+                    s1, s2, s3 = q1 + h * w1, q2 + h * w2, q3 + h * w3
+                    z1, z2, z3 = v1 + h * c1, v2 + h * c2, v3 + h * c3
+                    d1, d2, d3 = accel(s1, s2, s3, z1, z2, z3, t1, t2, t3, force)
+                    q1 += h6 * (v1 + 2.0 * u1 + 2.0 * w1 + z1)
+                    q2 += h6 * (v2 + 2.0 * u2 + 2.0 * w2 + z2)
+                    q3 += h6 * (v3 + 2.0 * u3 + 2.0 * w3 + z3)
+                    v1 += h6 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+                    v2 += h6 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+                    v3 += h6 * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+            else:
+                for _ in range(n):
+                    a1, a2, a3 = accel(q1, q2, q3, v1, v2, v3, t1, t2, t3, force)
+                    v1, v2, v3 = v1 + h * a1, v2 + h * a2, v3 + h * a3
+                    q1, q2, q3 = q1 + h * v1, q2 + h * v2, q3 + h * v3
+        return [q1, q2, q3, v1, v2, v3]
