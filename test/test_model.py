@@ -8,8 +8,19 @@ import numpy as np
 import pytest
 
 from puma_force_ros.core import puma560
-from puma_force_ros.core.model import SINGULARITY_TOLERANCE, ArmParameters, Puma3Arm
+from puma_force_ros.core.model import (
+    SINGULARITY_TOLERANCE,
+    ArmParameters,
+    DynamicsTerms,
+    Puma3Arm,
+)
 from puma_force_ros.core.serial_chain import SerialChain
+from puma_force_ros.errors import (
+    ConfigurationError,
+    PumaForceError,
+    SingularPoseError,
+    UnreachablePoseError,
+)
 
 _BETA = math.atan2(puma560.D_M[3], puma560.A_M[3])
 _SEEDS = [0, 1, 2, 3, 4]
@@ -339,3 +350,58 @@ def test_arm_parameters_normalise_sequences() -> None:
     assert params.viscous_friction_n_m_s == (0.8, 0.8, 0.8)
     assert isinstance(params.tool_mass_kg, float)
     assert Puma3Arm(params).params is params
+
+
+# ----------------------------------------------------------------------------- error types
+
+
+def test_pose_errors_have_specific_types() -> None:
+    arm = _arm()
+    with pytest.raises(UnreachablePoseError, match='out of reach'):
+        arm.ikine(np.array([2.0, 0.0, 0.0]))
+    with pytest.raises(SingularPoseError, match='singularity'):
+        arm.cartesian_terms(np.array([0.0, -0.5, _BETA]), np.zeros(3))
+    # the wrist centre on the shoulder-offset circle (rho = 0): J has no inverse
+    q_rho0 = np.array([0.0, 0.0, 0.0])
+    q_rho0[1] = math.atan2(*_rho_zero_q2())
+    with pytest.raises(SingularPoseError, match='singular'):
+        arm.task_torque(q_rho0, np.zeros(3), np.zeros(3))
+    for exc in (UnreachablePoseError, SingularPoseError):
+        assert issubclass(exc, ValueError) and issubclass(exc, PumaForceError)
+
+
+def _rho_zero_q2() -> tuple[float, float]:
+    """(sin, cos) arguments of atan2 giving rho = a2 c2 + a3 c2 + d4 s2 = 0 at q3 = 0."""
+    a, d = puma560.A_M[2] + puma560.A_M[3], puma560.D_M[3]
+    # a c + d s = 0  <=>  tan q2 = -a / d
+    return -a, d
+
+
+@pytest.mark.parametrize('kwargs', [{'tool_mass_kg': -1.0}, {'coulomb_friction_n_m': 0.5}])
+def test_arm_parameters_raise_configuration_error(kwargs: dict) -> None:
+    with pytest.raises(ConfigurationError):
+        ArmParameters(**kwargs)
+
+
+@pytest.mark.parametrize('seed', _SEEDS)
+def test_dynamics_terms_are_named_consistently(seed: int) -> None:
+    arm = _arm(tool_mass_kg=10.0)
+    q, qd = _state(seed)
+    terms = arm._mcg(q[1], q[2], *qd)
+    assert isinstance(terms, DynamicsTerms) and len(terms) == 16
+    m_mat, cqd, g = arm.dynamics_terms(q, qd)
+    np.testing.assert_array_equal(
+        [[terms.m11, terms.m12, terms.m13], [terms.m12, terms.m22, terms.m23],
+         [terms.m13, terms.m23, terms.m33]], m_mat)
+    np.testing.assert_array_equal([terms.cq1, terms.cq2, terms.cq3], cqd)
+    np.testing.assert_array_equal([0.0, terms.g2, terms.g3], g)
+    # the named dM/dq entries against central differences of M
+    eps = 1e-6
+    for j, expected in ((1, [[terms.d11, terms.d12, terms.p], [terms.d12, 0, 0],
+                             [terms.p, 0, 0]]),
+                        (2, [[terms.e11, terms.p, terms.p], [terms.p, 2 * terms.qq, terms.qq],
+                             [terms.p, terms.qq, 0]])):
+        dq = np.zeros(3)
+        dq[j] = eps
+        numeric = (arm.inertia(q + dq) - arm.inertia(q - dq)) / (2 * eps)
+        np.testing.assert_allclose(expected, numeric, atol=1e-7)
