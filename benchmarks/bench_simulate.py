@@ -1,60 +1,262 @@
-"""Real-time factor of the offline simulator: simulated seconds per wall second.
+"""Real-time factor of the offline simulator: simulated seconds per wall second of compute.
 
-    python benchmarks/bench_simulate.py [--repeats 5] [--integrator rk4 semi_implicit_euler]
+    python benchmarks/bench_simulate.py [--repeats 7] [--baseline REV] [--no-grid]
 
-Every shipped scenario with both controllers, T_e = 5 ms, 1 ms plant step; median of the
-repeats (after one warm-up run). Results go to benchmarks/results/simulate.json.
+1. Headline: the 8 s robust circle (tilted_circle_robust, its neural controller), RK4 at
+   1 ms, T_e = 5 ms, compute only (``simulate()`` after one warm-up run in the same
+   process), for the compiled plant kernel, the pure-Python path and, with ``--baseline``,
+   the code of another revision (exported with ``git archive``). Each variant runs in its
+   own worker process and the workers take turns, one run each per round, so a load that
+   comes and goes on a shared machine falls on all of them alike. Median of the repeats.
+2. Whole process: ``python -m puma_force_ros.simulate --scenario tilted_circle_robust``
+   from start to exit for the same variants, in turns, median; plus one first run with an
+   empty kernel cache (the one-off compile included).
+3. Grid (unless ``--no-grid``): every shipped scenario x {rk4, semi_implicit_euler} x
+   {classical, neural}, compiled and Python, median of the repeats.
+
+Also records that both paths give the same signals on the headline run. Results go to
+benchmarks/results/simulate.json.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
+import json
+import os
 from pathlib import Path
 import statistics
+import subprocess
 import sys
+import tarfile
+import tempfile
 import time
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_common import machine, machine_line, write_result  # noqa: E402
+from bench_common import REPO_ROOT, machine, machine_line, write_result  # noqa: E402
 
-from puma_force_ros.core.scenario import build_scenario  # noqa: E402
-from puma_force_ros.core.simulator import simulate  # noqa: E402
-from puma_force_ros.parameters import list_scenarios, scenario_parameters  # noqa: E402
+HEADLINE = 'tilted_circle_robust'
+
+# The worker: one process per variant; each 'run <scenario> <integrator> <controller>' line
+# on stdin is answered by the compute time of one simulate() call (after a warm-up run of
+# that configuration). Uses only APIs every revision has.
+_WORKER = r"""
+import dataclasses, json, sys, time
+from puma_force_ros.core.scenario import build_scenario
+from puma_force_ros.core.simulator import simulate
+from puma_force_ros.parameters import scenario_parameters
+cache = {}
+for line in sys.stdin:
+    cmd, name, integrator, kind = line.split()
+    key = (name, integrator, kind)
+    if key not in cache:
+        base = build_scenario(scenario_parameters(name))
+        plant = dataclasses.replace(base.plant, integrator=integrator, step_s=0.001)
+        cache[key] = dataclasses.replace(base, plant=plant)
+        simulate(cache[key], kind)
+    t0 = time.perf_counter()
+    result = simulate(cache[key], kind)
+    wall = time.perf_counter() - t0
+    out = {'wall_s': wall, 'sim_s': cache[key].duration_s}
+    if cmd == 'signals':
+        out['signals'] = {k: v.tolist() for k, v in result.signals.items()}
+    print(json.dumps(out), flush=True)
+"""
+
+
+class Worker:
+    """A variant of the code in its own interpreter."""
+
+    def __init__(self, label: str, env: dict[str, str]) -> None:
+        self.label = label
+        self.proc = subprocess.Popen([sys.executable, '-c', _WORKER], env=env,
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+
+    def ask(self, cmd: str, name: str, integrator: str, kind: str) -> dict:
+        assert self.proc.stdin is not None and self.proc.stdout is not None
+        self.proc.stdin.write(f'{cmd} {name} {integrator} {kind}\n')
+        self.proc.stdin.flush()
+        line = self.proc.stdout.readline()
+        if not line:
+            raise RuntimeError(f'the {self.label} worker died')
+        return json.loads(line)
+
+    def close(self) -> None:
+        if self.proc.stdin is not None:
+            self.proc.stdin.close()
+        self.proc.wait(timeout=60)
+
+
+def _env(pythonpath: str, **extra: str) -> dict[str, str]:
+    env = dict(os.environ)
+    env['PYTHONPATH'] = pythonpath
+    env['MPLBACKEND'] = 'Agg'
+    env.pop(_KERNEL_ENV, None)
+    env.update(extra)
+    return env
+
+
+_KERNEL_ENV = 'PUMA_FORCE_ROS_KERNEL'
+
+
+def export_revision(rev: str, into: Path) -> Path:
+    """``git archive`` of the package and config at ``rev`` into ``into``; returns it."""
+    data = subprocess.run(['git', 'archive', '--format=tar', rev, 'puma_force_ros', 'config'],
+                          cwd=REPO_ROOT, capture_output=True, check=True).stdout
+    tar_path = into / 'rev.tar'
+    tar_path.write_bytes(data)
+    with tarfile.open(tar_path) as tar:
+        tar.extractall(into, filter='data')
+    return into
+
+
+def _variants(baseline_dir: Path | None) -> dict[str, dict[str, str]]:
+    here = str(REPO_ROOT)
+    out = {'compiled': _env(here, **{_KERNEL_ENV: 'compiled'}),
+           'python': _env(here, **{_KERNEL_ENV: 'python'})}
+    if baseline_dir is not None:
+        out['baseline'] = _env(str(baseline_dir))
+    return out
+
+
+def compute_times(variants: dict[str, dict[str, str]], configs: list[tuple[str, str, str]],
+                  repeats: int) -> dict[tuple[str, str, str], dict[str, list[float]]]:
+    """Compute times [s] of each config for each variant, the variants taking turns."""
+    workers = {label: Worker(label, env) for label, env in variants.items()}
+    try:
+        times: dict[tuple[str, str, str], dict[str, list[float]]] = {}
+        for config in configs:
+            times[config] = {label: [] for label in workers}
+            for _ in range(repeats):
+                for label, worker in workers.items():
+                    times[config][label].append(worker.ask('run', *config)['wall_s'])
+        return times
+    finally:
+        for worker in workers.values():
+            worker.close()
+
+
+def same_signals(variants: dict[str, dict[str, str]], config: tuple[str, str, str]) -> float:
+    """Largest |difference| of any signal between the compiled and the Python path."""
+    runs = {}
+    for label in ('compiled', 'python'):
+        worker = Worker(label, variants[label])
+        try:
+            runs[label] = worker.ask('signals', *config)['signals']
+        finally:
+            worker.close()
+    import numpy as np
+
+    return max(float(np.max(np.abs(np.asarray(runs['compiled'][k]) - np.asarray(v))))
+               for k, v in runs['python'].items())
+
+
+def process_times(variants: dict[str, dict[str, str]], repeats: int) -> dict[str, list[float]]:
+    """Whole-process wall times [s] of the simulate command, the variants taking turns."""
+    cmd = [sys.executable, '-m', 'puma_force_ros.simulate', '--scenario', HEADLINE]
+    out: dict[str, list[float]] = {label: [] for label in variants}
+    for _ in range(repeats):
+        for label, env in variants.items():
+            t0 = time.perf_counter()
+            subprocess.run(cmd, env=env, check=True, capture_output=True)
+            out[label].append(time.perf_counter() - t0)
+    return out
+
+
+def cold_start_time(variants: dict[str, dict[str, str]]) -> float:
+    """One simulate command with an empty kernel cache: the first run, compile included."""
+    cmd = [sys.executable, '-m', 'puma_force_ros.simulate', '--scenario', HEADLINE]
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(variants['compiled'], PUMA_FORCE_ROS_CACHE_DIR=cache)
+        t0 = time.perf_counter()
+        subprocess.run(cmd, env=env, check=True, capture_output=True)
+        return time.perf_counter() - t0
+
+
+def _summary(samples: list[float], sim_s: float) -> dict[str, float]:
+    wall = statistics.median(samples)
+    return {'wall_s_median': wall, 'wall_s_min': min(samples),
+            'realtime_factor': sim_s / wall, 'n': len(samples)}
 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument('--repeats', type=int, default=5)
-    p.add_argument('--integrator', nargs='+', default=['rk4', 'semi_implicit_euler'])
+    p.add_argument('--repeats', type=int, default=7)
+    p.add_argument('--baseline', metavar='REV',
+                   help='also time the code of this git revision (e.g. the previous main)')
+    p.add_argument('--no-grid', action='store_true', help='skip the all-scenarios grid')
     args = p.parse_args()
     info = machine()
+    info['note'] = ('shared machine: other work ran alongside; the variants took turns so '
+                    'the load fell on all of them alike')
     print(machine_line(info))
-    rows = []
-    for name in list_scenarios():
-        base = build_scenario(scenario_parameters(name))
-        for integrator in args.integrator:
-            plant = dataclasses.replace(base.plant, integrator=integrator, step_s=0.001)
-            scenario = dataclasses.replace(base, plant=plant)
-            for kind in ('classical', 'neural'):
-                simulate(scenario, kind)
-                times = []
-                for _ in range(args.repeats):
-                    t0 = time.perf_counter()
-                    simulate(scenario, kind)
-                    times.append(time.perf_counter() - t0)
-                wall = statistics.median(times)
-                rows.append({'scenario': name, 'integrator': integrator, 'controller': kind,
-                             'sim_s': scenario.duration_s, 'wall_s_median': wall,
-                             'realtime_factor': scenario.duration_s / wall})
-                print(f'{name:30s} {integrator:20s} {kind:9s} {scenario.duration_s:4.1f} s '
-                      f'in {1000 * wall:7.1f} ms  ->  {scenario.duration_s / wall:6.1f}x')
-    path = write_result('simulate', {'machine': info, 'control_period_s': 0.005,
-                                     'plant_step_s': 0.001, 'repeats': args.repeats,
-                                     'runs': rows})
+    with tempfile.TemporaryDirectory() as tmp:
+        baseline_dir = export_revision(args.baseline, Path(tmp)) if args.baseline else None
+        variants = _variants(baseline_dir)
+        headline = (HEADLINE, 'rk4', 'neural')
+        sim_s = 8.0
+        times = compute_times(variants, [headline], args.repeats)[headline]
+        head = {label: _summary(samples, sim_s) for label, samples in times.items()}
+        for label, row in head.items():
+            print(f'{HEADLINE} rk4 1 ms, compute, {label:9s}: {1000 * row["wall_s_median"]:6.1f} '
+                  f'ms median (min {1000 * row["wall_s_min"]:.1f})  ->  '
+                  f'{row["realtime_factor"]:5.1f}x real time')
+        ratios = {}
+        if 'baseline' in head:
+            base = head['baseline']['wall_s_median']
+            ratios = {label: base / row['wall_s_median'] for label, row in head.items()
+                      if label != 'baseline'}
+            print('speed-up over the baseline: '
+                  + ', '.join(f'{k} {v:.2f}x' for k, v in ratios.items()))
+        diff = same_signals(variants, headline)
+        print(f'compiled vs python, largest signal difference: {diff:.3g}')
+
+        procs = process_times(variants, args.repeats)
+        proc = {label: {'wall_s_median': statistics.median(v), 'wall_s_min': min(v),
+                        'n': len(v)} for label, v in procs.items()}
+        cold = cold_start_time(variants)
+        for label, row in proc.items():
+            print(f'whole process (simulate --scenario {HEADLINE}), {label:9s}: '
+                  f'{1000 * row["wall_s_median"]:6.0f} ms median')
+        print(f'whole process, first run with an empty kernel cache: {1000 * cold:.0f} ms')
+
+        rows = []
+        if not args.no_grid:
+            from puma_force_ros.parameters import list_scenarios
+
+            configs = [(name, integrator, kind) for name in list_scenarios()
+                       for integrator in ('rk4', 'semi_implicit_euler')
+                       for kind in ('classical', 'neural')]
+            grid_variants = {k: v for k, v in variants.items() if k != 'baseline'}
+            grid = compute_times(grid_variants, configs, max(5, args.repeats // 2 + 1))
+            durations = _durations([c[0] for c in configs])
+            for config, per_variant in grid.items():
+                name, integrator, kind = config
+                row = {'scenario': name, 'integrator': integrator, 'controller': kind,
+                       'sim_s': durations[name]}
+                for label, samples in per_variant.items():
+                    row[label] = _summary(samples, durations[name])
+                rows.append(row)
+                print(f'{name:30s} {integrator:20s} {kind:9s} ' + '  '.join(
+                    f'{label} {row[label]["realtime_factor"]:6.1f}x' for label in per_variant))
+    path = write_result('simulate', {
+        'machine': info, 'control_period_s': 0.005, 'plant_step_s': 0.001,
+        'repeats': args.repeats, 'baseline_revision': args.baseline,
+        'headline': {'scenario': HEADLINE, 'integrator': 'rk4', 'controller': 'neural',
+                     'sim_s': sim_s, 'compute': head, 'speedup_over_baseline': ratios,
+                     'compiled_vs_python_max_abs_difference': diff},
+        'whole_process': {'command': f'python -m puma_force_ros.simulate --scenario {HEADLINE}',
+                          'warm': proc, 'first_run_empty_kernel_cache_s': cold},
+        'grid': rows})
     print(f'wrote {path}')
     return 0
+
+
+def _durations(names: list[str]) -> dict[str, float]:
+    from puma_force_ros.core.scenario import build_scenario
+    from puma_force_ros.parameters import scenario_parameters
+
+    return {name: build_scenario(scenario_parameters(name)).duration_s for name in set(names)}
 
 
 if __name__ == '__main__':
