@@ -151,12 +151,15 @@ ForceFloats = Callable[[float, float, float], tuple[float, float, float]]
 
 def _vec3(x: np.ndarray, name: str) -> list[float]:
     """Return the three entries of ``x`` as Python floats, checking the shape (3,)."""
+    values: list[float]
     if type(x) is np.ndarray and x.dtype == _F64 and x.shape == (3,):
-        return x.tolist()
+        values = x.tolist()
+        return values
     a = np.asarray(x, dtype=float)
     if a.shape != (3,):
         raise ValueError(f'{name} must have shape (3,), got an array of shape {a.shape}.')
-    return a.tolist()
+    values = a.tolist()
+    return values
 
 
 def _wrap(angle: float) -> float:
@@ -474,7 +477,7 @@ class Puma3Arm:
 
         g2 = -(self._g_m2 * rho2 + self._g_m3 * rho3)
         g3 = -self._g_m3 * u
-        return _new_tuple(DynamicsTerms,  # type: ignore[no-any-return]
+        return _new_tuple(DynamicsTerms,
                           (m11, m12, m13, m22, m23, m33, cq1, cq2, cq3, g2, g3,
                            d11, d12, p, e11, qq))
 
@@ -511,7 +514,8 @@ class Puma3Arm:
         a = np.zeros((3, 3))
         a[:, 1] = dm2 @ qdv
         a[:, 2] = dm3 @ qdv
-        return 0.5 * (mdot + a - a.T)
+        c_mat: np.ndarray = 0.5 * (mdot + a - a.T)
+        return c_mat
 
     def _inertia_derivatives(self, q2: float, q3: float) -> tuple[np.ndarray, np.ndarray]:
         """Return (dM/dq2, dM/dq3), each (3, 3) [kg m^2/rad]; M does not depend on q1.
@@ -560,7 +564,8 @@ class Puma3Arm:
         qdv = np.asarray(qd, dtype=float)
         if qdv.shape != (3,):
             raise ValueError(f'qd must have shape (3,), got an array of shape {qdv.shape}.')
-        return np.asarray(self._fv) * qdv + np.asarray(self._fc) * np.sign(qdv)
+        tau_f: np.ndarray = np.asarray(self._fv) * qdv + np.asarray(self._fc) * np.sign(qdv)
+        return tau_f
 
     def dynamics_terms(self, q: np.ndarray,
                        qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -623,7 +628,8 @@ class Puma3Arm:
         return (np.array((c1 * rho - s1 * _D23, s1 * rho + c1 * _D23, zeta)),
                 np.array((c1 * b1 - s1 * b2, s1 * b1 + c1 * b2, -rho * qd2 - u * qd3)))
 
-    def _trig(self, q1: float, q2: float, q3: float) -> tuple[float, ...]:
+    def _trig(self, q1: float, q2: float, q3: float) -> tuple[
+            float, float, float, float, float, float, float, float, float, float, float, float]:
         """Return (s2, c2, s3, c3, s23, c23, c1, s1, rho, zeta, u, w): the sines and cosines
         `_mcg_trig` needs and the wrist-centre terms of `_wrist`, each computed once."""
         s2, c2 = math.sin(q2), math.cos(q2)

@@ -177,7 +177,7 @@ class Plant:
 
     def saturate(self, tau: np.ndarray) -> np.ndarray:
         """Clip ``tau`` (3,) [N m] to the limits, counting the ticks that needed it."""
-        clipped = np.clip(tau, -self._limit, self._limit)
+        clipped: np.ndarray = np.clip(tau, -self._limit, self._limit)
         if not np.array_equal(clipped, tau):
             self.saturations += 1
         return clipped

@@ -216,7 +216,7 @@ class CompiledStepper:
         [N m] is held throughout. Returns the new 6 floats.
         """
         st = self._state
-        st[:] = state
+        st[:] = state  # type: ignore[assignment]  # ctypes arrays take floats
         fn, arm, kind, surface = self._fn, self._arm, self._kind, self._surface
         unilateral, rk4 = self._unilateral, self._rk4
         for n, h, ke in pieces:

@@ -189,7 +189,8 @@ class SerialChain:
             Frame number, 1..n.
         """
         t = self.link_transforms(q)[frame - 1]
-        return t[:3, :3] @ np.asarray(p_local, dtype=float) + t[:3, 3]
+        point: np.ndarray = t[:3, :3] @ np.asarray(p_local, dtype=float) + t[:3, 3]
+        return point
 
     def point_jacobian(self, q: np.ndarray, p_local: np.ndarray, frame: int) -> np.ndarray:
         """Return the (3, n) translational Jacobian [m/rad] of a point fixed in a link frame.
@@ -306,7 +307,8 @@ class SerialChain:
         # gamma[k, j, i] = 1/2 (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k)
         gamma = 0.5 * (np.einsum('ikj->kji', dm) + np.einsum('jki->kji', dm)
                        - np.einsum('kij->kji', dm))
-        return gamma @ qd
+        torque: np.ndarray = gamma @ qd
+        return torque
 
     def gravload(self, q: np.ndarray) -> np.ndarray:
         """Return the (n,) gravity torque g(q) = dV/dq [N m] (the torque that holds the arm)."""
