@@ -28,13 +28,12 @@ import hashlib
 import os
 from pathlib import Path
 import platform
-import shlex
-import shutil
-import subprocess
 import sys
-import tempfile
 
 from puma_force_ros.errors import ConfigurationError
+
+# shlex, shutil, subprocess and tempfile are imported where they are needed, so that a run
+# that only loads the cached kernel does not pay for them at start-up.
 
 __all__ = [
     'ARM_CONSTANTS',
@@ -107,6 +106,9 @@ def _cache_dir() -> Path:
 
 
 def _compiler() -> list[str] | None:
+    import shlex
+    import shutil
+
     cc = shlex.split(os.environ.get('CC', '')) or ['cc']
     path = shutil.which(cc[0])
     return None if path is None else [path, *cc[1:]]
@@ -126,26 +128,35 @@ def build(force: bool = False) -> Path:
         When there is no compiler, the cache is not writable or the build fails (the
         message says which and what to do).
     """
-    cc = _compiler()
-    if cc is None:
-        raise OSError('no C compiler found (set CC or install cc); the plant uses its '
-                      'pure-Python path.')
+    cc = os.environ.get('CC', '') or 'cc'
     source = _SOURCE.read_bytes()
     key = hashlib.sha256(b'\0'.join(
-        [source, ' '.join(cc).encode(), ' '.join(CFLAGS).encode(),
+        [source, cc.encode(), ' '.join(CFLAGS).encode(),
          sys.platform.encode(), platform.machine().encode()])).hexdigest()[:16]
     cache = _cache_dir()
     target = cache / f'plant_kernel-{key}.so'
     if target.exists() and not force:
         return target
+    import subprocess
+    import tempfile
+
+    command = _compiler()
+    if command is None:
+        raise OSError(f'no C compiler found ({cc!r}; set CC or install cc); the plant uses '
+                      'its pure-Python path.')
     cache.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix='.plant_kernel-', suffix='.so', dir=cache)
     os.close(fd)
     try:
-        done = subprocess.run([*cc, *CFLAGS, '-o', tmp, str(_SOURCE), '-lm'],
-                              capture_output=True, text=True, timeout=120, check=False)
+        try:
+            done = subprocess.run([*command, *CFLAGS, '-o', tmp, str(_SOURCE), '-lm'],
+                                  capture_output=True, text=True, timeout=120, check=False)
+        except subprocess.TimeoutExpired:
+            raise OSError(f'compiling {_SOURCE.name} with {command[0]} took over 120 s.'
+                          ) from None
         if done.returncode != 0:
-            raise OSError(f'compiling {_SOURCE.name} with {cc[0]} failed:\n{done.stderr.strip()}')
+            raise OSError(f'compiling {_SOURCE.name} with {command[0]} failed:\n'
+                          f'{done.stderr.strip()}')
         os.replace(tmp, target)
     finally:
         if os.path.exists(tmp):
@@ -168,7 +179,7 @@ def _load() -> tuple[ctypes.CDLL | None, str]:
                            ctypes.c_long, _D, _PD, _D, _D, _D]
             fn.restype = ctypes.c_int
             _loaded = (lib, '')
-        except (OSError, subprocess.SubprocessError, AttributeError) as exc:
+        except (OSError, AttributeError) as exc:
             _loaded = (None, str(exc))
     return _loaded
 
