@@ -45,6 +45,7 @@ import dataclasses, json, sys, time
 from puma_force_ros.core.scenario import build_scenario
 from puma_force_ros.core.simulator import simulate
 from puma_force_ros.parameters import scenario_parameters
+import puma_force_ros
 cache = {}
 for line in sys.stdin:
     cmd, name, integrator, kind = line.split()
@@ -57,7 +58,8 @@ for line in sys.stdin:
     t0 = time.perf_counter()
     result = simulate(cache[key], kind)
     wall = time.perf_counter() - t0
-    out = {'wall_s': wall, 'sim_s': cache[key].duration_s}
+    out = {'wall_s': wall, 'sim_s': cache[key].duration_s,
+           'package': puma_force_ros.__file__}
     if cmd == 'signals':
         out['signals'] = {k: v.tolist() for k, v in result.signals.items()}
     print(json.dumps(out), flush=True)
@@ -69,8 +71,12 @@ class Worker:
 
     def __init__(self, label: str, env: dict[str, str]) -> None:
         self.label = label
+        self.root = env['PYTHONPATH']
+        # cwd = the variant's own tree: sys.path[0] is the working directory, ahead of
+        # PYTHONPATH, so running elsewhere could import another tree's package
         self.proc = subprocess.Popen([sys.executable, '-c', _WORKER], env=env,
-                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+                                     cwd=env['PYTHONPATH'], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, text=True)
 
     def ask(self, cmd: str, name: str, integrator: str, kind: str) -> dict:
         assert self.proc.stdin is not None and self.proc.stdout is not None
@@ -79,7 +85,11 @@ class Worker:
         line = self.proc.stdout.readline()
         if not line:
             raise RuntimeError(f'the {self.label} worker died')
-        return json.loads(line)
+        out = json.loads(line)
+        if not out['package'].startswith(self.root):
+            raise RuntimeError(f'the {self.label} worker imported {out["package"]}, '
+                               f'not the package under {self.root}')
+        return out
 
     def close(self) -> None:
         if self.proc.stdin is not None:
@@ -158,7 +168,8 @@ def process_times(variants: dict[str, dict[str, str]], repeats: int) -> dict[str
     for _ in range(repeats):
         for label, env in variants.items():
             t0 = time.perf_counter()
-            subprocess.run(cmd, env=env, check=True, capture_output=True)
+            subprocess.run(cmd, env=env, cwd=env['PYTHONPATH'], check=True,
+                           capture_output=True)
             out[label].append(time.perf_counter() - t0)
     return out
 
@@ -169,7 +180,7 @@ def cold_start_time(variants: dict[str, dict[str, str]]) -> float:
     with tempfile.TemporaryDirectory() as cache:
         env = dict(variants['compiled'], PUMA_FORCE_ROS_CACHE_DIR=cache)
         t0 = time.perf_counter()
-        subprocess.run(cmd, env=env, check=True, capture_output=True)
+        subprocess.run(cmd, env=env, cwd=env['PYTHONPATH'], check=True, capture_output=True)
         return time.perf_counter() - t0
 
 
