@@ -13,6 +13,8 @@
    empty kernel cache (the one-off compile included).
 3. Grid (unless ``--no-grid``): every shipped scenario x {rk4, semi_implicit_euler} x
    {classical, neural}, compiled and Python, median of the repeats.
+4. Accuracy: on the robust circle and the robust wall (neural), the largest deviation of
+   X [m] and F_e [N] of RK4 and semi-implicit Euler at 1 ms from RK4 at 0.1 ms.
 
 Also records that both paths give the same signals on the headline run. Results go to
 benchmarks/results/simulate.json.
@@ -250,6 +252,7 @@ def main() -> int:
                 rows.append(row)
                 print(f'{name:30s} {integrator:20s} {kind:9s} ' + '  '.join(
                     f'{label} {row[label]["realtime_factor"]:6.1f}x' for label in per_variant))
+    acc = accuracy()
     path = write_result('simulate', {
         'machine': info, 'control_period_s': 0.005, 'plant_step_s': 0.001,
         'repeats': args.repeats, 'baseline_revision': args.baseline,
@@ -258,9 +261,40 @@ def main() -> int:
                      'compiled_vs_python_max_abs_difference': diff},
         'whole_process': {'command': f'python -m puma_force_ros.simulate --scenario {HEADLINE}',
                           'warm': proc, 'first_run_empty_kernel_cache_s': cold},
-        'grid': rows})
+        'grid': rows, 'accuracy': acc})
     print(f'wrote {path}')
     return 0
+
+
+def accuracy() -> list[dict[str, object]]:
+    """Deviation of X and F_e at 1 ms from RK4 at 0.1 ms (this tree's default kernel)."""
+    import dataclasses
+
+    import numpy as np
+
+    from puma_force_ros.core.scenario import build_scenario
+    from puma_force_ros.core.simulator import simulate
+    from puma_force_ros.parameters import scenario_parameters
+
+    rows: list[dict[str, object]] = []
+    for name in (HEADLINE, 'wall_step_robust'):
+        base = build_scenario(scenario_parameters(name))
+
+        def run(integrator: str, step_s: float, base=base):  # noqa: ANN202
+            plant = dataclasses.replace(base.plant, integrator=integrator, step_s=step_s)
+            return simulate(dataclasses.replace(base, plant=plant), 'neural')
+
+        ref = run('rk4', 1e-4)
+        for integrator in ('rk4', 'semi_implicit_euler'):
+            r = run(integrator, 1e-3)
+            dx = float(np.max(np.linalg.norm(r.signals['x'] - ref.signals['x'], axis=1)))
+            df = float(np.max(np.linalg.norm(r.signals['f_e'] - ref.signals['f_e'], axis=1)))
+            rows.append({'scenario': name, 'integrator': integrator, 'step_s': 1e-3,
+                         'reference': 'rk4 at 1e-4 s', 'max_x_error_m': dx,
+                         'max_force_error_n': df})
+            print(f'accuracy {name:22s} {integrator:20s} 1 ms vs RK4 0.1 ms: '
+                  f'|dX| <= {1e6 * dx:.3g} um, |dF_e| <= {df:.3g} N')
+    return rows
 
 
 def _durations(names: list[str]) -> dict[str, float]:
