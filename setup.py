@@ -31,7 +31,9 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'test.*']),
-    package_data={package_name: ['io/interfaces/*/msg/*']},
+    # the message definitions the package ships (tf2_msgs has no wheel), and the plant's C
+    # kernel, compiled from source on first use (pure Python without a compiler)
+    package_data={package_name: ['io/interfaces/*/msg/*', 'core/plant_kernel.c']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
