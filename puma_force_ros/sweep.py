@@ -17,7 +17,9 @@ and, for ``--job simulate`` (default), every metric of ``core.metrics`` (settlin
 and its cause as ``settling_<i>`` / ``cause_<i>``). Gains are not refused here (the point is
 to map where they fail); a run whose parameters are invalid records its ``error``. A re-run
 with the same ``--out`` skips the rows already present (the key is ``run_id``, a hash of
-scenario, controller, job and parameters), so an interrupted study resumes.
+scenario, controller, job and parameters, of the scenario's parameter files and of the
+core's source), so an interrupted study resumes, and a row computed by other code or from an
+edited scenario file is computed again instead of being reused.
 
 Runs go to a process pool (``--workers``, default: every core) or, with ``--scheduler
 ADDRESS``, to a Dask cluster (``pip install puma_force_ros[sweep]``); a tqdm bar shows
@@ -32,6 +34,7 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 import concurrent.futures
 import csv
 from dataclasses import dataclass
+import functools
 import hashlib
 import itertools
 import json
@@ -45,7 +48,12 @@ import numpy as np
 
 from puma_force_ros.errors import ConfigurationError, PumaForceError
 from puma_force_ros.overrides import apply_overrides, parse_override
-from puma_force_ros.parameters import NODE_NAMES, node_specs, scenario_parameters
+from puma_force_ros.parameters import (
+    NODE_NAMES,
+    node_specs,
+    scenario_files,
+    scenario_parameters,
+)
 
 __all__ = [
     'JOBS',
@@ -89,10 +97,41 @@ class RunSpec:
 
     @property
     def run_id(self) -> str:
-        """A stable hash of everything that defines the run."""
+        """A stable hash of everything that defines the run: its fields, the contents of the
+        scenario's parameter files and the source of the code that computes it."""
         text = json.dumps([self.scenario, self.controller, self.job,
-                           [[k, v] for k, v in self.params]], sort_keys=True, default=str)
+                           [[k, v] for k, v in self.params],
+                           _files_digest(tuple(str(f) for f in _scenario_files(self.scenario))),
+                           code_digest()], sort_keys=True, default=str)
         return hashlib.sha1(text.encode()).hexdigest()[:16]
+
+
+def _scenario_files(scenario: str) -> list[Path]:
+    try:
+        return scenario_files(scenario)
+    except PumaForceError:
+        return []  # the run itself records the error
+
+
+@functools.cache
+def _files_digest(paths: tuple[str, ...]) -> str:
+    digest = hashlib.sha1()
+    for path in paths:
+        digest.update(path.encode())
+        try:
+            digest.update(Path(path).read_bytes())
+        except OSError:
+            digest.update(b'<unreadable>')
+    return digest.hexdigest()
+
+
+@functools.lru_cache(maxsize=1)
+def code_digest() -> str:
+    """A hash of the sources that compute a run (core/, the schema, the parameter loader)."""
+    package = Path(__file__).resolve().parent
+    sources = sorted((package / 'core').glob('*.py')) + sorted((package / 'core').glob('*.c'))
+    sources += [package / 'schema.py', package / 'parameters.py', package / 'overrides.py']
+    return _files_digest(tuple(str(p) for p in sources))
 
 
 # ------------------------------------------------------------------------------ specs

@@ -122,3 +122,17 @@ def test_key_columns_stay_text(tmp_path):
     out.write_text('run_id,scenario,controller,job,x\n0123456789012345,s,c,simulate,1.5\n')
     (row,) = read_rows(out)
     assert row['run_id'] == '0123456789012345' and row['x'] == 1.5
+
+
+def test_a_row_of_an_edited_scenario_file_is_not_reused(tmp_path):
+    from puma_force_ros.parameters import resolve_scenario_file
+
+    scenario = tmp_path / 'mine.yaml'
+    scenario.write_text(resolve_scenario_file('wall_step').read_text())
+    before = RunSpec(str(scenario), 'classical').run_id
+    assert RunSpec(str(scenario), 'classical').run_id == before  # stable while unchanged
+    scenario.write_text(scenario.read_text() + '\n# edited\n')
+    from puma_force_ros import sweep
+
+    sweep._files_digest.cache_clear()
+    assert RunSpec(str(scenario), 'classical').run_id != before
