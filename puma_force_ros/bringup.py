@@ -96,7 +96,7 @@ def _parser() -> argparse.ArgumentParser:
     rec = p.add_mutually_exclusive_group()
     rec.add_argument('--record', type=Path, default=None, metavar='PATH',
                      help='MCAP file to write (default: '
-                          'runs/<YYYYmmdd-HHMMSS>_<scenario>_<controller>.mcap)')
+                          'runs/<YYYYmmdd-HHMMSS>_<scenario>_<controller>_<pid>-<random>.mcap)')
     rec.add_argument('--no-record', action='store_true', help='do not start the recorder')
     p.add_argument('--no-view', action='store_true',
                    help='do not start the visualization node (3D markers, robot description)')

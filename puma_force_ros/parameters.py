@@ -100,18 +100,58 @@ def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
     return out
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """The safe loader, refusing a key given twice in one mapping (YAML itself keeps the
+    last silently, so a typo'd copy of a section would win without a word)."""
+
+
+def _unique_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode,
+                    deep: bool = False) -> dict[Any, Any]:
+    loader.flatten_mapping(node)
+    seen: set[Any] = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        try:
+            duplicate = key in seen
+        except TypeError:  # an unhashable key: the constructor below says so
+            break
+        if duplicate:
+            raise yaml.constructor.ConstructorError(
+                'while constructing a mapping', node.start_mark,
+                f'found the key {key!r} twice', key_node.start_mark)
+        seen.add(key)
+    return loader.construct_mapping(node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG,
+                                 _unique_mapping)
+
+
 def _read_parameter_file(path: Path) -> dict[str, dict[str, Any]]:
     try:
-        text = path.read_text()
+        raw = path.read_bytes()
     except OSError as exc:
-        raise ConfigurationError(f'cannot read parameter file {str(path)!r}: {exc}.') from exc
+        raise ConfigurationError(
+            f'cannot read parameter file {str(path)!r}: {exc.strerror or exc}.') from exc
     try:
-        data = yaml.safe_load(text) or {}
-    except yaml.YAMLError as exc:
+        text = raw.decode('utf-8')
+    except UnicodeDecodeError as exc:
+        raise ConfigurationError(
+            f'parameter file {str(path)!r} is not UTF-8 text (byte {exc.start}: '
+            f'{raw[exc.start:exc.start + 1]!r}); save it as UTF-8.'
+        ) from None
+    try:
+        data = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader
+    except (yaml.YAMLError, RecursionError) as exc:
         detail = ' '.join(str(exc).split())
         raise ConfigurationError(
             f'parameter file {str(path)!r} is not valid YAML: {detail}.'
         ) from exc
+    if data is None:
+        raise ConfigurationError(
+            f'parameter file {str(path)!r} holds no parameters (it is empty or only '
+            'comments); give node: ros__parameters: {...} sections.'
+        )
     if not isinstance(data, Mapping):
         raise ConfigurationError(
             f'parameter file {str(path)!r} must map node names to ros__parameters.'

@@ -18,8 +18,14 @@ from pathlib import Path
 import sys
 from typing import Any
 
-from puma_force_ros.core.scenario import Scenario, build_scenario, check_scenario_stability
-from puma_force_ros.core.simulator import SimulationResult, simulate
+from puma_force_ros.core.scenario import (
+    Scenario,
+    build_scenario,
+    check_run_memory,
+    check_scenario_stability,
+    scenario_warnings,
+)
+from puma_force_ros.core.simulator import SIGNALS, SimulationResult, simulate
 from puma_force_ros.errors import PumaForceError
 from puma_force_ros.overrides import apply_overrides
 from puma_force_ros.parameters import list_scenarios, scenario_parameters
@@ -95,8 +101,14 @@ def run_metrics(result: SimulationResult) -> dict[str, Any]:
     return m
 
 
+#: Memory the simulator keeps per control tick [bytes]: every signal of the result, float64.
+SIMULATION_BYTES_PER_TICK = 8 * sum(math.prod(shape) for shape, _ in SIGNALS.values())
+
+
 def run(scenario: Scenario, controller: str | None, show_progress: bool) -> SimulationResult:
-    """Simulate one scenario (its sampled loop checked first), optionally with a progress bar."""
+    """Simulate one scenario (its sampled loop and its memory need checked first), optionally
+    with a progress bar."""
+    check_run_memory(scenario, SIMULATION_BYTES_PER_TICK, 'the offline simulator')
     check_scenario_stability(scenario if controller is None
                              else scenario.with_controller(controller))
     if not show_progress:
@@ -150,6 +162,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         params = apply_overrides(scenario_parameters(args.scenario), args.param)
         scenario = build_scenario(params)
+        for note in scenario_warnings(scenario):
+            print(f'warning: {note}', file=sys.stderr)
         results = [run(scenario, kind, show) for kind in kinds]
         if args.plot is not None:
             from puma_force_ros.plots import plot_results
@@ -168,7 +182,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             write_simulation_mcap(results[0], args.mcap, parameters=logged, view=True)
             print(f'wrote {args.mcap}', file=sys.stderr)
     except PumaForceError as exc:
-        print(f'error: {exc}', file=sys.stderr)
+        print('error: ' + ' '.join(str(exc).split()), file=sys.stderr)
+        return 2
+    except MemoryError:
+        print('error: the run does not fit in memory; shorten duration_s or lengthen '
+              'control_period_s.', file=sys.stderr)
         return 2
     metrics = [run_metrics(r) for r in results]
     if args.json:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
+import os
 from typing import Any
 
 import numpy as np
@@ -217,8 +218,101 @@ def tuned_gains(
                             effective_md=m_eff)
 
 
+#: At most this many reference samples are checked against the joint ranges (a long run is
+#: checked on a coarser grid than ``step_s``, so that building it stays quick).
+JOINT_CHECK_SAMPLES = 20000
+
+
+def check_run_length(scenario: Scenario) -> None:
+    """Refuse a run shorter than two control ticks (nothing to integrate or score).
+
+    Raises
+    ------
+    ConfigurationError
+        Naming duration_s and control_period_s.
+    """
+    if scenario.ticks < 2:
+        raise ConfigurationError(
+            f'scenario {scenario.name!r}: duration_s = {scenario.duration_s:g} s gives '
+            f'{scenario.ticks} control tick(s) of T_e = {scenario.control_period_s:g} s; a run '
+            f'needs at least 2: set duration_s >= {2 * scenario.control_period_s:g} s.'
+        )
+
+
+def available_memory_bytes() -> int | None:
+    """The memory the system can still give [bytes] (Linux MemAvailable), None if unknown."""
+    try:
+        with open('/proc/meminfo', encoding='ascii') as stream:
+            for line in stream:
+                if line.startswith('MemAvailable:'):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf('SC_AVPHYS_PAGES')) * int(os.sysconf('SC_PAGE_SIZE'))
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def check_run_memory(scenario: Scenario, bytes_per_tick: int, what: str,
+                     available_bytes: int | None = None) -> None:
+    """Refuse a run whose per-tick arrays would not fit in the memory still available.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The run.
+    bytes_per_tick : int
+        Memory the caller keeps per control tick [bytes].
+    what : str
+        Who keeps it (named in the error), e.g. 'the offline simulator'.
+    available_bytes : int, optional
+        Defaults to `available_memory_bytes` (no check when unknown).
+
+    Raises
+    ------
+    ConfigurationError
+        With the need, the memory available and the fix.
+    """
+    available = available_memory_bytes() if available_bytes is None else available_bytes
+    need = scenario.ticks * bytes_per_tick
+    if available is not None and need > available:
+        raise ConfigurationError(
+            f'scenario {scenario.name!r}: {scenario.ticks} ticks (duration_s = '
+            f'{scenario.duration_s:g} s at T_e = {scenario.control_period_s:g} s) need '
+            f'{need / 2**30:.1f} GiB in {what}, more than the {available / 2**30:.1f} GiB '
+            'available; shorten duration_s or lengthen control_period_s.'
+        )
+
+
+def scenario_warnings(scenario: Scenario) -> list[str]:
+    """Settings that are legal but most likely not meant (one sentence each).
+
+    A force-sensor delay as long as the run (the controller never sees a measured force), a
+    low-pass cut-off at or above the Nyquist frequency 1 / (2 T_e) of the force samples (the
+    discrete filter no longer has the cut-off it states).
+    """
+    notes: list[str] = []
+    te = scenario.control_period_s
+    sensor = scenario.sensor
+    if sensor.delay_samples > 0 and sensor.delay_samples >= scenario.ticks:
+        notes.append(
+            f'ft_sensor.delay_samples = {sensor.delay_samples} is as long as the run or longer '
+            f'({scenario.ticks} ticks): the controller never sees a measured force.')
+    nyquist = 0.5 / te
+    if sensor.lowpass_hz > 0.0 and sensor.lowpass_hz >= nyquist:
+        notes.append(
+            f'ft_sensor.lowpass_hz = {sensor.lowpass_hz:g} Hz is at or above the Nyquist '
+            f'frequency {nyquist:g} Hz of T_e = {te:g} s: the sampled filter does not cut off '
+            'there.')
+    return notes
+
+
 def check_joint_limits(scenario: Scenario, step_s: float = 0.05) -> None:
     """Refuse a reference whose joint angles (on the model's IK branch) leave the PUMA's ranges.
+
+    The reference is sampled every ``step_s`` [s], or on `JOINT_CHECK_SAMPLES` points for a
+    longer run.
 
     Raises
     ------
@@ -226,6 +320,7 @@ def check_joint_limits(scenario: Scenario, step_s: float = 0.05) -> None:
         Naming the joint, the angle, the range and when along the reference.
     """
     arm = Puma3Arm(scenario.plant.arm)
+    step_s = max(step_s, scenario.duration_s / JOINT_CHECK_SAMPLES)
     times = np.arange(0.0, scenario.duration_s + 1e-12, step_s)
     points = [(0.0, scenario.initial_position_m)]
     points += [(float(t), scenario.reference.sample(float(t)).x_d) for t in times]
@@ -446,7 +541,14 @@ def build_scenario(node_params: Mapping[str, Params], check: bool = True) -> Sce
         initial_position_m=np.asarray(plant_p['initial_position_m'], dtype=float),
         metrics=build_metrics_config(plant_p),
     )
-    scenario.initial_joint_positions()  # refuses an unreachable start now, not mid-run
+    check_run_length(scenario)
+    try:
+        scenario.initial_joint_positions()  # refuses an unreachable start now, not mid-run
+    except ValueError as exc:
+        raise ConfigurationError(
+            f'scenario {scenario.name!r}: the start plant.initial_position_m = '
+            f'{list(plant_p["initial_position_m"])} m is unreachable ({exc}).'
+        ) from None
     check_joint_limits(scenario)
     if check:
         check_scenario_stability(scenario)

@@ -12,7 +12,9 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 import datetime
 import json
+import os
 from pathlib import Path
+import secrets
 import sys
 import tempfile
 from typing import TYPE_CHECKING, Any
@@ -82,6 +84,18 @@ class RunPlan:
     metadata: dict[str, Any]
     scenario: Scenario
     _tmp: tempfile.TemporaryDirectory[str] | None
+
+
+#: Memory the launcher's monitor keeps per control tick [bytes] (launch/monitor.py: six
+#: signals of 3 float64 and a seen flag each).
+MONITOR_BYTES_PER_TICK = 6 * (3 * 8 + 1)
+
+
+def unique_stem(scenario_name: str, kind: str) -> str:
+    """``<YYYYmmdd-HHMMSS>_<scenario>_<controller>_<pid>-<random>``: runs started in the same
+    second (or by one process) never share file names."""
+    stamp = datetime.datetime.now().strftime('%Y%m%d-%H%M%S')
+    return f'{stamp}_{scenario_name}_{kind}_{os.getpid()}-{secrets.token_hex(2)}'
 
 
 def _parse_param(text: str) -> tuple[str | None, str, Any]:
@@ -193,8 +207,11 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
         scenario_name = a.scenario
     kind = str(parameters['controller']['kind'])
     mode = str(parameters['plant']['mode'])
-    stamp = datetime.datetime.now().strftime('%Y%m%d-%H%M%S')
-    stem = f'{stamp}_{scenario_name}_{kind}'
+    from puma_force_ros.core.scenario import build_scenario, check_run_memory, scenario_warnings
+
+    scenario = build_scenario(parameters)
+    check_run_memory(scenario, MONITOR_BYTES_PER_TICK, "the launcher's monitor")
+    stem = unique_stem(scenario_name, kind)
     _tmp: tempfile.TemporaryDirectory[str] | None = None
     if a.no_record:
         mcap_path: Path | None = None
@@ -242,6 +259,7 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
         'parameter_files': [str(f) for f in files],
         'overrides_file': '',
         'domain_id': a.domain_id,
+        'warnings': scenario_warnings(scenario),
     }
     # The recorder's contract (nodes/recorder_node.py): {node: {parameter: value}} of
     # every node, written as the log's 'parameters' record so the run can be rebuilt.
@@ -251,12 +269,15 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
     overrides_path = run_dir / f'{stem}.overrides.yaml'
     metadata['overrides_file'] = str(overrides_path)
     try:
-        overrides_path.write_text(
-            _overrides_yaml({n: overrides[n] for n in nodes}))
+        # Exclusive create: a run never takes (or rewrites) another run's overrides file.
+        with open(overrides_path, 'x', encoding='utf-8') as stream:
+            stream.write(_overrides_yaml({n: overrides[n] for n in nodes}))
+    except FileExistsError:
+        raise ConfigurationError(
+            f'the overrides file {str(overrides_path)!r} already exists (another run of the '
+            'same --record path?); give another --record path or remove it.') from None
     except OSError as exc:
         raise ConfigurationError(f'cannot write {str(overrides_path)!r}: '
                                  f'{exc.strerror}.') from exc
-    from puma_force_ros.core.scenario import build_scenario
-
     return RunPlan(files, nodes, restartable, parameters, scenario_name, kind, mode,
-                   mcap_path, overrides_path, metadata, build_scenario(parameters), _tmp)
+                   mcap_path, overrides_path, metadata, scenario, _tmp)

@@ -10,6 +10,7 @@ snapshot `NodeParameters.values`.
 
 from __future__ import annotations
 
+from array import array
 from collections.abc import Callable, Iterable, Mapping
 import math
 from types import MappingProxyType
@@ -104,7 +105,15 @@ def routh_cross_check(values: Mapping[str, Any]) -> None:
 
 
 def _describe(name: str, value: Any) -> str:
-    return f'{name} = {value!r}'
+    return f'{name} = {_plain(value)!r}'
+
+
+def _plain(value: Any) -> Any:
+    """A parameter value as the schema checks it: rclpy hands a live double or integer
+    array as ``array.array`` (``ros2 param set``), the files and overrides as lists."""
+    if isinstance(value, array):
+        return value.tolist()
+    return value
 
 
 class NodeParameters:
@@ -146,7 +155,7 @@ class NodeParameters:
         for spec in self._specs.values():
             self._declare(spec)
         self._check_overrides()
-        raw = {name: node.get_parameter(name).value for name in self._specs}
+        raw = {name: _plain(node.get_parameter(name).value) for name in self._specs}
         self._values = self._validate(raw)
         self._installed = False
 
@@ -226,7 +235,7 @@ class NodeParameters:
                 continue  # not ours (use_sim_time ...): rclpy's descriptors decide
             spec = self._specs[p.name]
             try:
-                proposed[p.name] = spec.check(p.value, self._node_name)
+                proposed[p.name] = spec.check(_plain(p.value), self._node_name)
             except ConfigurationError as exc:
                 return f'{exc} The running value {self._values[p.name]!r} stays.'
         changed = ', '.join(_describe(p.name, p.value) for p in params if p.name in self._specs)
@@ -248,7 +257,8 @@ class NodeParameters:
         changed: dict[str, Any] = {}
         for p in params:
             if p.name in self._specs:
-                changed[p.name] = self._specs[p.name].check(p.value, self._node_name)
+                changed[p.name] = self._specs[p.name].check(_plain(p.value),
+                                                          self._node_name)
         if not changed:
             return
         self._values.update(changed)
