@@ -36,7 +36,7 @@ This module is the command line; the launcher itself is the package `puma_force_
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 import os
 from pathlib import Path
 import sys
@@ -131,6 +131,22 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def security_problem(env: Mapping[str, str]) -> str | None:
+    """Why the graph cannot start with ``env``'s SROS2 settings, or None.
+
+    The Fast DDS of the PyPI wheels is built without the DDS security plugins, so
+    ``ROS_SECURITY_ENABLE=true`` cannot work here (with or without a keystore); on a full ROS
+    install the nodes would need ``ROS_SECURITY_KEYSTORE`` with an enclave per node.
+    """
+    if env.get('ROS_SECURITY_ENABLE', '').strip().lower() != 'true':
+        return None
+    keystore = env.get('ROS_SECURITY_KEYSTORE', '')
+    where = (f'keystore {keystore!r}' if keystore else 'no ROS_SECURITY_KEYSTORE set')
+    return ('ROS_SECURITY_ENABLE=true, but SROS2 is not available with these wheels (their '
+            f'Fast DDS has no security plugins; {where}); unset ROS_SECURITY_ENABLE and '
+            'isolate the run with a private ROS_DOMAIN_ID and LOCALHOST discovery.')
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the process exit status."""
     args = _parser().parse_args(argv)
@@ -138,6 +154,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         for name in list_scenarios():
             print(name)
         return EXIT_OK
+    problem = security_problem(os.environ)
+    if problem is not None:
+        print(f'error: {problem}', file=sys.stderr)
+        return EXIT_USAGE
     launcher = Launcher(args)
     try:
         launcher.configure()

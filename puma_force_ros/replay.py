@@ -335,7 +335,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter('always')
-            reader = McapLogReader(args.file)
+            reader = McapLogReader(args.file, parts=True)
         for warning in caught:
             print(f'warning: {warning.message}', file=sys.stderr)
     except PumaForceError as exc:

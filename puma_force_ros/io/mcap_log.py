@@ -24,15 +24,16 @@ other tools (``.mcap`` or ``.db3`` storage, the latter through ``rosbags``).
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator, Mapping
+import glob
 import heapq
 import importlib.metadata
 import inspect
 import os
+import re
 from types import TracebackType
 from typing import Any, BinaryIO, NamedTuple
 import warnings
 
-from mcap.exceptions import McapError
 from mcap.reader import McapReader, make_reader
 from mcap.records import Channel, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
@@ -461,8 +462,8 @@ class _FileSource:
                     for record in reader.iter_metadata():
                         self._metadata[record.name] = dict(record.metadata)
                     return
-            except (McapError, ValueError, EOFError, OSError, KeyError) as exc:
-                self.problem = f'its summary is unreadable ({exc})'
+            except Exception as exc:  # noqa: BLE001 - zstd, struct, OSError ...: scan instead
+                self.problem = f'its summary is unreadable ({type(exc).__name__}: {exc})'
         self._scan()
 
     def _scan(self) -> None:
@@ -562,14 +563,108 @@ class _FileSource:
                 **{bound: start_ns},
             ):
                 yield self._raw(channel, message)
-        except (McapError, ValueError, EOFError, KeyError) as exc:
+        except Exception as exc:  # noqa: BLE001 - zstd errors, OSError, struct errors ...
+            detail = ' '.join(str(exc).split())
             raise LogFileError(
                 f'Log file {self.path} is corrupt: reading its messages failed '
-                f'({type(exc).__name__}: {exc}).'
+                f'({type(exc).__name__}: {detail}).'
             ) from exc
 
     def close(self) -> None:
         self._stream.close()
+
+
+_PART = re.compile(r'^(?P<stem>.+?)(?:\.part(?P<n>[0-9]+))?\.mcap$')
+
+
+def run_parts(path: str | os.PathLike[str]) -> list[str]:
+    """The files of one recorded run, in order: ``<stem>.mcap`` then ``<stem>.part2.mcap``,
+    ``<stem>.part3.mcap`` ... (a restarted recorder writes the numbered parts).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The first part (the others are found beside it), any part, or a glob pattern
+        matching the parts (``'runs/x*.mcap'``). A directory or another file is returned alone.
+
+    Raises
+    ------
+    LogFileError
+        If a glob pattern matches no file.
+    """
+    text = os.fspath(path)
+    if not os.path.exists(text) and glob.has_magic(text):
+        found = glob.glob(text)
+        if not found:
+            raise LogFileError(f'No log file matches {text!r}.')
+        candidates = found
+    else:
+        match = _PART.match(os.path.basename(text))
+        if os.path.isdir(text) or match is None:
+            return [text]
+        stem = os.path.join(os.path.dirname(text), match['stem'])
+        candidates = [f'{stem}.mcap', *glob.glob(f'{glob.escape(stem)}.part*.mcap')]
+
+    def order(name: str) -> tuple[str, int]:
+        m = _PART.match(os.path.basename(name))
+        if m is None:
+            return (name, 0)
+        return (os.path.join(os.path.dirname(name), m['stem']), int(m['n'] or 1))
+
+    parts = sorted({c for c in candidates if os.path.isfile(c) and order(c)[1] >= 1},
+                   key=order)
+    return parts or [text]
+
+
+class _PartsSource:
+    """The part files of one run (`run_parts`), read as one log in log-time order."""
+
+    def __init__(self, paths: list[str]) -> None:
+        self.path = paths[0]
+        self._files: list[_FileSource] = []
+        try:
+            for file_path in paths:
+                self._files.append(_FileSource(file_path))
+        except BaseException:
+            self.close()
+            raise
+        self.header = self._files[0].header
+        self.truncated = any(f.truncated for f in self._files)
+
+    def topics(self) -> dict[str, str]:
+        merged: dict[str, str] = {}
+        for source in self._files:
+            merged.update(source.topics())
+        return merged
+
+    def channel_metadata(self) -> dict[str, dict[str, str]]:
+        merged: dict[str, dict[str, str]] = {}
+        for source in self._files:
+            merged.update(source.channel_metadata())
+        return merged
+
+    def metadata(self) -> dict[str, dict[str, str]]:
+        merged: dict[str, dict[str, str]] = {}
+        for source in self._files:
+            merged.update(source.metadata())
+        return merged
+
+    def message_counts(self) -> dict[str, int]:
+        counts: dict[str, int] = {}
+        for source in self._files:
+            for topic, count in source.message_counts().items():
+                counts[topic] = counts.get(topic, 0) + count
+        return counts
+
+    def messages(self, topics: set[str] | None, start_ns: int | None) -> Iterator[RawMessage]:
+        yield from heapq.merge(
+            *(source.messages(topics, start_ns) for source in self._files),
+            key=lambda m: m.log_time_ns,
+        )
+
+    def close(self) -> None:
+        for source in self._files:
+            source.close()
 
 
 class _BagDirSource:
@@ -683,6 +778,10 @@ class McapLogReader:
     ----------
     path : str or os.PathLike
         An ``.mcap`` file or a rosbag2 bag directory (with ``metadata.yaml``).
+    parts : bool
+        Read the file with the numbered parts beside it (``<stem>.part2.mcap`` ..., written
+        by a restarted recorder) as one log; ``path`` may then also be a glob pattern (see
+        `run_parts`). The paths read are in ``parts``.
 
     Raises
     ------
@@ -696,12 +795,17 @@ class McapLogReader:
         `truncated` is True.
     """
 
-    def __init__(self, path: str | os.PathLike[str]) -> None:
+    def __init__(self, path: str | os.PathLike[str], *, parts: bool = False) -> None:
         self._path = os.fspath(path)
-        if os.path.isdir(self._path):
-            self._source: _FileSource | _BagDirSource = _BagDirSource(self._path)
+        self._source: _FileSource | _BagDirSource | _PartsSource
+        paths = run_parts(self._path) if parts else [self._path]
+        if len(paths) > 1:
+            self._source = _PartsSource(paths)
+        elif os.path.isdir(paths[0]):
+            self._source = _BagDirSource(paths[0])
         else:
-            self._source = _FileSource(self._path)
+            self._source = _FileSource(paths[0])
+        self.parts = paths
         self._closed = False
 
     @property

@@ -31,6 +31,7 @@ from collections.abc import Mapping
 import json
 import os
 from typing import Any
+import warnings
 
 import numpy as np
 
@@ -38,7 +39,7 @@ from puma_force_ros import graph
 from puma_force_ros.core.model import Puma3Arm
 from puma_force_ros.core.scenario import Scenario, build_scenario
 from puma_force_ros.core.simulator import SIGNALS, SimulationResult
-from puma_force_ros.errors import ConfigurationError, LogFileError, MessageRejectedError
+from puma_force_ros.errors import ConfigurationError, LogFileError
 from puma_force_ros.io.mcap_log import McapLogReader, McapLogWriter, library_version
 from puma_force_ros.io.msgdefs import message_definition, normalize_type_name
 from puma_force_ros.io.qos import qos_yaml
@@ -256,9 +257,10 @@ def read_run(path: str | os.PathLike[str]) -> SimulationResult:
     Warns
     -----
     RuntimeWarning
-        If the file is truncated.
+        If the file is truncated, or when invalid messages (not decodable, NaN, off the
+        tick grid) were skipped and counted.
     """
-    with McapLogReader(path) as reader:
+    with McapLogReader(path, parts=True) as reader:
         params = _log_parameters(reader)
         scenario = build_scenario(params)
         te = scenario.control_period_s
@@ -266,11 +268,13 @@ def read_run(path: str | os.PathLike[str]) -> SimulationResult:
         decoders = {t: _decoder(reader.topics()[t]) for t in present}
         by_tick: dict[str, dict[int, Any]] = {t: {} for t in present}
         commands: list[dict[str, np.ndarray]] = []
+        skipped: dict[str, int] = {}
+        first_problem = ''
         for raw in reader.messages(present):
-            msg = decoders[raw.topic](raw.data)
             try:
+                msg = decoders[raw.topic](raw.data)
                 if raw.topic == _COMMAND:
-                    # No stamp: the k-th command answers tick k (lockstep order).
+                    # No stamp: the k-th valid command answers tick k (lockstep order).
                     commands.append(decode.decode_signals(raw.topic, msg))
                     continue
                 if raw.topic == '/clock':
@@ -279,10 +283,18 @@ def read_run(path: str | os.PathLike[str]) -> SimulationResult:
                     continue
                 k = tick_index(decode.stamp_ns(msg), te)
                 by_tick[raw.topic][k] = decode.decode_signals(raw.topic, msg)
-            except MessageRejectedError as exc:
-                raise LogFileError(
-                    f'Log {reader.path}: a {raw.topic} message is not valid ({exc}).'
-                ) from exc
+            except Exception as exc:  # noqa: BLE001 - a damaged or rejected message: skip it
+                # MessageRejectedError (NaN, off-grid stamp ...), or CDR bytes the decoder
+                # cannot read; the nodes rejected such messages too, so the run is the rest.
+                skipped[raw.topic] = skipped.get(raw.topic, 0) + 1
+                if not first_problem:
+                    first_problem = f'{raw.topic}: {" ".join(str(exc).split())}'
+    if skipped:
+        total = sum(skipped.values())
+        counts = ', '.join(f'{topic} {n}' for topic, n in sorted(skipped.items()))
+        warnings.warn(
+            f'Log {path}: skipped {total} invalid message(s) ({counts}); the first: '
+            f'{first_problem}.', RuntimeWarning, stacklevel=2)
     if _COMMAND in by_tick:
         by_tick[_COMMAND] = dict(enumerate(commands))
     return _result(scenario, by_tick, str(path))

@@ -149,6 +149,8 @@ class Launcher:
             f'(export both to join with the ros2 tools)')
         self.sink.info(f'parameters: {" + ".join(str(f) for f in self.files)} + '
                        f'{self.overrides_path}')
+        for note in self.metadata.get('warnings', []):
+            self.sink.info(f'warning: {note}')
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         self.t_start = time.monotonic()
         exit_code = EXIT_OK
