@@ -112,6 +112,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--startup-timeout', type=float, default=30.0, metavar='S',
                    help='fail when the graph has not started S seconds after launch '
                         '(default: 30)')
+    p.add_argument('--discovery-wait', type=float, default=0.5, metavar='S',
+                   help='wall time to look for nodes of this graph already on the domain '
+                        'before starting (they refuse the run) (default: 0.5)')
     p.add_argument('--wait-for-subscribers', type=int, default=0, metavar='N',
                    help='further subscribers (e.g. a ros2 topic echo) of /clock, '
                         '/joint_states and /contact/wrench the plant waits for before tick 0')

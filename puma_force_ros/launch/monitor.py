@@ -24,7 +24,7 @@ from puma_force_ros.messages.common import message_class, tick_index
 if TYPE_CHECKING:
     from puma_force_ros.core.scenario import Scenario
 
-__all__ = ['RunMonitor', 'plant_counter']
+__all__ = ['RunMonitor', 'graph_conflicts', 'plant_counter']
 
 
 class RunMonitor:
@@ -175,6 +175,25 @@ class RunMonitor:
             self.last_message_wall = time.monotonic()
         return count
 
+    def graph_nodes_running(self, namespace: str = '/', wait_s: float = 0.5) -> list[str]:
+        """The fully qualified names of this graph's nodes already on the domain in
+        ``namespace``, as discovered within ``wait_s`` [s] (wall time) of graph discovery.
+
+        Returns 0.2 s after the first conflict is found (to name the others discovered by
+        then); an empty list takes the whole wait.
+        """
+        deadline = time.monotonic() + wait_s
+        found: set[str] = set()
+        while True:
+            now = time.monotonic()
+            seen = graph_conflicts(self.node.get_node_names_and_namespaces(), namespace)
+            if seen and not found:
+                deadline = min(deadline, now + 0.2)
+            found.update(seen)
+            if now >= deadline:
+                return sorted(found)
+            time.sleep(0.02)
+
     def unmatched_topics(self) -> list[str]:
         """The non-plant signal topics whose publisher the monitor is not matched with yet."""
         return [topic for topic, sub in self._subs
@@ -218,6 +237,19 @@ class RunMonitor:
         with contextlib.suppress(Exception):
             self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
+
+
+def _qualified(namespace: str, name: str) -> str:
+    namespace = '/' + namespace.strip('/')
+    return f'{namespace.rstrip("/")}/{name}'
+
+
+def graph_conflicts(seen: Sequence[tuple[str, str]], namespace: str = '/') -> list[str]:
+    """The fully qualified names among ``seen`` ((name, namespace) pairs, as rclpy's
+    ``get_node_names_and_namespaces``) of nodes of this graph (`puma_force_ros.graph`) in
+    ``namespace``; another graph's nodes in another namespace do not conflict."""
+    ours = {_qualified(namespace, n.name) for n in graph.NODES}
+    return sorted({q for name, ns in seen if (q := _qualified(ns, name)) in ours})
 
 
 def plant_counter(diagnostics: Mapping[str, Mapping[str, str]],

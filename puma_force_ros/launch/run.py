@@ -29,6 +29,9 @@ EXIT_OK = 0
 EXIT_NODE_FAILED = 1
 EXIT_USAGE = 2
 
+#: The variable nodes/runtime.py watch_parent reads (kept literal: no rclpy import here).
+PARENT_VARIABLE = 'PUMA_FORCE_ROS_PARENT_PID'
+
 
 class _StopRequestedError(Exception):
     """Raised in the main loop once the launcher has received SIGINT or SIGTERM."""
@@ -73,6 +76,9 @@ class Launcher:
         env['ROS_DOMAIN_ID'] = str(self.args.domain_id)
         env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = self.args.discovery_range
         env['PYTHONUNBUFFERED'] = '1'
+        # Each node shuts down when its parent is no longer this process (a SIGKILLed
+        # launcher): nodes/runtime.py watch_parent.
+        env[PARENT_VARIABLE] = str(os.getpid())
         env.setdefault('RCUTILS_CONSOLE_OUTPUT_FORMAT', '[{severity}] [{time}] {message}')
         env['RCUTILS_COLORIZED_OUTPUT'] = '0'
         # Let the children import this very package, even from an uninstalled checkout.
@@ -164,11 +170,12 @@ class Launcher:
                     self.monitor = RunMonitor(self.scenario, a.domain_id)
                 self.observer = self.monitor or RunMonitor(self.scenario, a.domain_id,
                                                            signals=False)
+                self._refuse_shared_domain()
                 env = self._env()
                 for name in self.nodes:
                     self.children[name] = Child(name, self._argv(name), env, self.sink,
                                                 on_line=self._on_line)
-                for name in self.nodes:
+                for name in self.nodes if self.failure is None else ():
                     if name == 'plant' and self.monitor is not None:
                         # The plant waits for the monitor's subscriptions of its own topics
                         # (wait_for_subscribers), but the other nodes publish as soon as
@@ -178,7 +185,9 @@ class Launcher:
                             break
                     self._check_stop()
                     self._start(name)
-                exit_code = (self._watch() if self.failure is None else EXIT_NODE_FAILED)
+                if self.failure is None:
+                    exit_code = self._watch()
+                exit_code = EXIT_NODE_FAILED if self.failure is not None else exit_code
             except _StopRequestedError:
                 exit_code = 128 + (self.stop_signal or signal.SIGINT)
                 self.sink.clear_status()
@@ -197,6 +206,18 @@ class Launcher:
         if self._tmp is not None:
             self._tmp.cleanup()
         return exit_code if self.failure is None else EXIT_NODE_FAILED
+
+    def _refuse_shared_domain(self, namespace: str = '/') -> None:
+        """Fail the run (before any child starts) when nodes of this graph already run on
+        the domain in ``namespace``: two graphs there would drive each other."""
+        assert self.observer is not None
+        found = self.observer.graph_nodes_running(
+            namespace, getattr(self.args, 'discovery_wait', 0.5))
+        if found:
+            self.failure = (f'nodes of this graph already run on ROS_DOMAIN_ID='
+                            f'{self.args.domain_id}: {", ".join(found)}; stop them or pick '
+                            'another --domain-id')
+            self.sink.info(f'error: {self.failure}')
 
     def _wait_for_publishers(self) -> bool:
         """Wait until the monitor is matched with every non-plant signal publisher."""

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 import os
+import threading
+import time
 from typing import Any
 
 import rclpy
@@ -30,6 +32,7 @@ __all__ = [
     'Rejections',
     'make_executor',
     'run_node',
+    'watch_parent',
     'steady_timer',
 ]
 
@@ -136,6 +139,39 @@ def make_executor(kind: str | None = None, **kwargs: Any) -> Any:
     return SingleThreadedExecutor(**kwargs)
 
 
+#: Set by the launcher to its pid: a node whose parent is no longer that process shuts down.
+PARENT_VARIABLE = 'PUMA_FORCE_ROS_PARENT_PID'
+
+
+def watch_parent(context: Any = None, period_s: float = 0.2) -> threading.Thread | None:
+    """Shut the node's context down when the launcher that started it is gone.
+
+    A daemon thread compares ``os.getppid()`` with ``$PUMA_FORCE_ROS_PARENT_PID`` (set by
+    the launcher) every ``period_s`` [s]: a SIGKILLed launcher leaves its children to init,
+    whose pid differs, and the node then ends as on SIGTERM (the recorder closes its file).
+    No ``PR_SET_PDEATHSIG``: it broke Fast DDS discovery here, and it fires when the thread
+    that forked exits, not the process. Returns the thread, or None when the variable is
+    unset (a node started by hand).
+    """
+    text = os.environ.get(PARENT_VARIABLE, '')
+    if not text.isdigit():
+        return None
+    parent = int(text)
+
+    def watch() -> None:
+        while rclpy.ok(context=context):
+            if os.getppid() != parent:
+                rclpy.logging.get_logger('puma_force_ros').error(
+                    f'the launcher (pid {parent}) is gone: shutting down')
+                rclpy.try_shutdown(context=context)
+                return
+            time.sleep(period_s)
+
+    thread = threading.Thread(target=watch, name='parent-watch', daemon=True)
+    thread.start()
+    return thread
+
+
 def run_node(
     node_factory: Callable[[], Node],
     args: list[str] | None = None,
@@ -148,6 +184,7 @@ def run_node(
     a status ends the spin with it (the plant's 'scenario complete' gives 0).
     """
     rclpy.init(args=args)
+    watch_parent()
     node: Node | None = None
     try:
         try:
