@@ -45,6 +45,7 @@ from puma_force_ros.errors import PumaForceError
 from puma_force_ros.launch.monitor import RunMonitor
 from puma_force_ros.launch.plan import RESTARTABLE, START_ORDER, build_overrides
 from puma_force_ros.launch.run import EXIT_NODE_FAILED, EXIT_OK, EXIT_USAGE, Launcher
+from puma_force_ros.launch.verdict import HealthLimits
 from puma_force_ros.parameters import list_scenarios
 
 # The same default job as simulate (the in-plane robust circle with tuned gains, where the
@@ -121,6 +122,21 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--no-monitor', action='store_true',
                    help="do not follow the signals (no progress, no metrics table); only the "
                         "plant's status topic is followed")
+    limits = HealthLimits()
+    p.add_argument('--max-late-share', type=float, default=limits.max_late_share, metavar='X',
+                   help='realtime: share of late ticks (no new command) past which the run is '
+                        f'degraded and exits 1 (default: {limits.max_late_share:g})')
+    p.add_argument('--max-watchdog-trips', type=int, default=limits.max_watchdog_trips,
+                   metavar='N', help='realtime: command-watchdog brakings past which the run '
+                   f'is degraded (default: {limits.max_watchdog_trips})')
+    p.add_argument('--max-saturated-share', type=float, default=limits.max_saturated_share,
+                   metavar='X', help='share of torque-saturated ticks past which the run is '
+                   f'degraded (default: {limits.max_saturated_share:g})')
+    p.add_argument('--max-force-n', type=float, default=limits.max_force_n, metavar='N',
+                   help='peak contact force [N] past which the run diverged (default: '
+                        f'{limits.max_force_n:g})')
+    p.add_argument('--max-joint-rad', type=float, default=limits.max_joint_rad, metavar='R',
+                   help='|q| [rad] past which the run diverged (default: 2 pi)')
     p.add_argument('--summary-json', type=Path, default=None, metavar='FILE',
                    help='also write the metrics, timings and node outcomes as JSON')
     p.add_argument('--quiet', action='store_true',

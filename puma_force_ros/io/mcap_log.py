@@ -393,6 +393,17 @@ class McapLogWriter:
                     {'rosbag2_bagfile_information': info}, stream, sort_keys=False
                 )
 
+    def abandon(self) -> None:
+        """Close the file without writing its summary (after a write failed, e.g. on a full
+        disk); idempotent. Readers see its complete chunks, as of a crash."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._stream.close()
+        except OSError:
+            pass  # buffered bytes that cannot be written either
+
     def __enter__(self) -> McapLogWriter:
         return self
 

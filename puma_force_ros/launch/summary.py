@@ -8,27 +8,100 @@ a ``NaN`` literal.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 import time
 from typing import Any
 
+import numpy as np
+
+from puma_force_ros.launch.verdict import HealthLimits, mcap_closed, realtime_health, run_problems
 from puma_force_ros.strict_json import dumps
 
-__all__ = ['report_run']
+__all__ = ['EXIT_UNTRUSTED', 'report_run']
+
+#: The status of a run that completed but cannot be trusted (incomplete, degraded ...).
+EXIT_UNTRUSTED = 1
 
 
-def report_run(run: Any, exit_code: int) -> None:
-    """Print the run's metrics and timings; write ``--summary-json`` when asked.
+def _recorded_run(run: Any) -> tuple[Any, list[str]] | None:
+    """The run read back from its recording (every part), or None when there is none or
+    it is unreadable (the reason is printed)."""
+    if run.mcap_path is None or not run.mcap_path.exists():
+        return None
+    from puma_force_ros.errors import PumaForceError
+    from puma_force_ros.report import load_run
+
+    try:
+        return load_run(run.mcap_path)
+    except PumaForceError as exc:
+        run.sink.info(f'warning: the recording cannot be scored: {" ".join(str(exc).split())}')
+        return None
+
+
+def _limits(args: Any) -> HealthLimits:
+    defaults = HealthLimits()
+    return HealthLimits(**{name: getattr(args, name, getattr(defaults, name))
+                           for name in HealthLimits.__dataclass_fields__})
+
+
+def report_run(run: Any, exit_code: int) -> int:
+    """Print the run's metrics, health and timings; write ``--summary-json`` when asked.
+
+    The metrics cover every tick: the monitor's when it observed them all, else the
+    recording's (read back with every part); a run that completed but whose metrics miss
+    ticks, whose recording was not closed, that diverged or that was degraded past the
+    limits (`puma_force_ros.launch.verdict`) ends with status 1 and one line saying why.
 
     Parameters
     ----------
     run : Launcher
         The finished run (`puma_force_ros.launch.run.Launcher`).
     exit_code : int
-        The launcher's exit status.
+        The launcher's exit status so far.
+
+    Returns
+    -------
+    int
+        The final exit status.
     """
     run.sink.clear_status()
     wall = getattr(run, 't_end', time.monotonic()) - run.t_start
     metrics = run.monitor.metrics() if run.monitor is not None else None
+    source = 'monitor' if metrics is not None else None
+    expected = run.scenario.ticks
+    peak_joint: float | None = None
+    recorded = None
+    if run.complete and (metrics is None or metrics['ticks_observed'] < expected
+                         or run.mode == 'realtime'):
+        recorded = _recorded_run(run)
+    if recorded is not None:
+        result, notes = recorded
+        for note in notes:
+            run.sink.info(f'warning: {note}')
+        if metrics is None or len(result.t) >= metrics['ticks_observed']:
+            from puma_force_ros.report import report_metrics
+
+            metrics = report_metrics(result, run.mcap_path)
+            metrics['ticks_observed'] = len(result.t)
+            metrics['ticks_expected'] = expected
+            source = 'recording'
+        if result.q is not None and len(result.q):
+            peak_joint = float(np.max(np.abs(result.q)))
+    limits = _limits(run.args)
+    health = (realtime_health(run.plant_health, expected)
+              if getattr(run, 'plant_health', None) else None)
+    logs = [run.mcap_path, *run.extra_logs] if run.mcap_path is not None else []
+    closed = [(str(path), mcap_closed(path)) for path in logs]
+    problems: list[str] = []
+    if exit_code == 0 and run.failure is None and run.complete:
+        scored = None
+        if run.monitor is not None or run.mcap_path is not None:
+            scored = metrics['ticks_observed'] if metrics is not None else 0
+        peak_force = metrics.get('peak_force_n') if metrics is not None else None
+        problems = run_problems(
+            mode=run.mode, ticks_expected=expected, ticks_scored=scored, health=health,
+            peak_force_n=peak_force, peak_joint_rad=peak_joint, recordings=closed,
+            limits=limits)
     summary: dict[str, Any] = {
         'run': run.metadata,
         'scenario': run.scenario_name, 'controller': run.kind, 'mode': run.mode,
@@ -40,6 +113,9 @@ def report_run(run: Any, exit_code: int) -> None:
         'restarts': {n: c.restarts for n, c in run.children.items()},
         'final_lines': dict(run.final_lines), 'metrics': metrics,
         'mcap': str(run.mcap_path) if run.mcap_path is not None else None,
+        'recording_parts': [{'path': path, 'closed': ok} for path, ok in closed],
+        'metrics_source': source, 'health': health, 'problems': problems,
+        'limits': dict(limits.__dict__),
     }
     if run.monitor is not None:
         m = run.monitor
@@ -74,6 +150,8 @@ def report_run(run: Any, exit_code: int) -> None:
             run.sink.info(f"metrics over {metrics['ticks_observed']} of "
                            f"{metrics['ticks_expected']} ticks (the others were not "
                            'observed completely)')
+        elif source == 'recording':
+            run.sink.info('metrics over every tick, from the recording')
     elif run.monitor is not None:
         run.sink.info('no metrics: fewer than two complete ticks were observed')
     if run.plant_report:
@@ -86,13 +164,28 @@ def report_run(run: Any, exit_code: int) -> None:
         timing += (f", {summary['ticks_per_s']:.0f} control cycles/s, real-time factor "
                    f'{rtf:.2f}x')
     run.sink.info(timing)
-    if run.mcap_path is not None:
-        logs = [run.mcap_path, *run.extra_logs]
-        for path in logs:
-            fresh = path.exists() and path.stat().st_mtime >= run.wall_start - 1.0
-            state = 'written' if fresh else ('not written (older file)' if path.exists()
-                                             else 'missing')
-            run.sink.info(f'recording {state}: {path}')
+    if health is not None and run.mode == 'realtime':
+        def shown(value: float | None, fmt: str) -> str:
+            return 'n/a' if value is None else format(value, fmt)
+
+        run.sink.info(
+            f"health: {shown(health['late_share'] and 100 * health['late_share'], '.1f')} % "
+            f"late ticks, command latency mean {shown(health['command_latency_mean_ms'], '.2f')}"
+            f" ms / max {shown(health['command_latency_max_ms'], '.2f')} ms, "
+            f"{shown(health['watchdog_trips'], 'd')} watchdog trips, "
+            f"{shown(health['saturations'], 'd')} saturated ticks")
+    for path, ok in closed:
+        if ok:
+            run.sink.info(f'recording written: {path}')
+        elif Path(path).exists():
+            run.sink.info(f'recording incomplete (not closed): {path}')
+        else:
+            run.sink.info(f'recording missing: {path}')
+    for problem in problems:
+        run.sink.info(f'error: {problem}')
+    final = EXIT_UNTRUSTED if problems else exit_code
+    summary['exit_code'] = final
     if run.args.summary_json is not None:
         run.args.summary_json.parent.mkdir(parents=True, exist_ok=True)
         run.args.summary_json.write_text(dumps(summary, indent=2) + '\n')
+    return final

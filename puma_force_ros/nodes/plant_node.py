@@ -249,6 +249,8 @@ class PlantNode(Node):
             f'simulated), {self.plant.saturations} saturated, {self.late_ticks} late, '
             f'{self.rejections.counter.total} commands rejected.',
             ticks=self.ticks, run_wall_s=run_s,
+            # the run's health as of its last tick, for the launcher's verdict
+            **{k: v for k, v in self._health_values().items() if k != 'ticks_total'},
         )
         # The process exits next: let the status reach its subscribers first.
         self.status_publisher.wait_for_all_acked(Duration(seconds=2.0))

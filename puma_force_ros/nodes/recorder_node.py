@@ -171,6 +171,8 @@ class RecorderNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         # closed until the log is open: a constructor that fails leaves nothing to close
         self._closed = True
+        #: None while recording; 1 once the file could not be written (e.g. disk full).
+        self.exit_status: int | None = None
         self._topics: dict[str, _Topic] = {}
         super().__init__('recorder', **kwargs)
         self.params = NodeParameters(self, 'recorder', cross_check=_check_patterns)
@@ -291,6 +293,30 @@ class RecorderNode(Node):
         return on_message
 
     def _write(self, entry: _Topic, data: bytes, info: Any) -> None:
+        if self._closed:
+            return
+        try:
+            self._write_message(entry, data, info)
+        except OSError as exc:
+            self._fail(exc)
+
+    def _fail(self, exc: OSError) -> None:
+        """The file cannot be written (disk full ...): say so once, stop recording, exit 1.
+
+        The file is closed without its summary (writing that would fail too): readers get
+        its complete chunks, and the launcher reports the recording as incomplete.
+        """
+        if self._closed:
+            return
+        self._closed = True
+        self.exit_status = 1
+        reason = exc.strerror or str(exc)
+        rclpy.logging.get_logger('recorder').error(
+            f'cannot write the recording {self._log.path}: {reason}; the recording is '
+            'incomplete, stopping.')
+        self._log.abandon()
+
+    def _write_message(self, entry: _Topic, data: bytes, info: Any) -> None:
         received = info['received_timestamp'] or time.time_ns()
         stamp = entry.stamp(data) if entry.stamp is not None else None
         self._log.write(entry.name, data, received, received if stamp is None else stamp)
@@ -322,7 +348,10 @@ class RecorderNode(Node):
 
     def _flush(self) -> None:
         if not self._closed:
-            self._log.flush()
+            try:
+                self._log.flush()
+            except OSError as exc:
+                self._fail(exc)
 
     def close(self) -> None:
         """Take what is still queued, write the summary and close the file; idempotent."""
@@ -333,8 +362,15 @@ class RecorderNode(Node):
                 self._drain(entry, None)
             except Exception:  # noqa: BLE001 - a shut-down context refuses takes; keep closing
                 break
+        if self._closed:  # the drain failed to write
+            return
         self._closed = True
-        self._log.close()
+        try:
+            self._log.close()
+        except OSError as exc:
+            self._closed = False
+            self._fail(exc)
+            return
         total = sum(self.counts.values())
         detail = ', '.join(f'{name} {count}' for name, count in sorted(self.counts.items()))
         # after an external shutdown the node's /rosout publisher is gone: log to the console
@@ -352,7 +388,7 @@ class RecorderNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Console script ``recorder``: record until Ctrl-C or SIGTERM, then close the file."""
-    return run_node(RecorderNode, args)
+    return run_node(RecorderNode, args, done=lambda node: node.exit_status)
 
 
 if __name__ == '__main__':
