@@ -308,6 +308,10 @@ def test_restart_policy_restarts_the_sensor_in_realtime(
     os.kill(first, signal.SIGKILL)
     run.wait_for(r'ft_sensor \(pid \d+\) exited with signal SIGKILL; restart 1 of 1', 10.0)
     code = run.wait(60.0)
-    assert code == 0, run.output
     assert run.pids['ft_sensor'] != first
     assert 'scenario complete' in run.output
+    # The run went on to the end, but the ticks without a sensor hold no force signals: it
+    # is incomplete and says so (exit 0 would claim metrics over every tick).
+    assert code == 1, run.output
+    assert any(line.split(']', 1)[-1].strip().startswith('error: incomplete')
+               for line in run.lines), run.output
