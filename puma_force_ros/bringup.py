@@ -27,7 +27,19 @@ the other nodes are then stopped (SIGINT, SIGTERM after a grace period, SIGKILL)
 last so that it closes its file. Ctrl-C or SIGTERM to the launcher stops everything the same
 way. If a node dies unexpectedly the launcher names it, stops the others and exits with
 status 1 (nodes listed in ``--restart`` are restarted instead, at most ``--max-restarts``
-times). Unknown scenarios and bad parameter files give one error line and exit status 2.
+times; a restarted recorder writes ``<stem>.part2.mcap`` ..., read as one run by report and
+replay). Unknown scenarios and bad parameter files give one error line and exit status 2.
+
+A run is trusted only when it can be (exit 0): before starting, bringup looks for nodes of
+this graph already on the domain (``--discovery-wait``) and refuses to start beside them;
+each node shuts down when the launcher is gone (even SIGKILLed); file names carry the pid
+and a random suffix and are created exclusively. At the end the metrics cover every tick
+(the monitor's, else the recording's), and a completed run still exits 1, with one
+``error:`` line per reason, when they cannot, when the recording was not closed (killed
+recorder, full disk), when it diverged (``--max-force-n``, ``--max-joint-rad``) or, in
+realtime, when it was degraded past ``--max-late-share``, ``--max-watchdog-trips`` or
+``--max-saturated-share`` (`puma_force_ros.launch.verdict`). ``ROS_SECURITY_ENABLE=true``
+is refused in one line: SROS2 is not available with the PyPI wheels.
 
 This module is the command line; the launcher itself is the package `puma_force_ros.launch`
 (plan, supervisor, monitor, summary, run).
