@@ -8,8 +8,10 @@ stderr line by line and hand every line, prefixed with the node name, to one `Lo
 
 No ``PR_SET_PDEATHSIG`` (kill the child when the launcher dies): it was tried, and a node
 started that way was never discovered by the launcher's own DDS participant (Fast DDS,
-LOCALHOST range) although other processes saw it, so a SIGKILLed launcher leaves its nodes
-running; ``kill -- -<pid>`` of each group (printed at start) cleans up.
+LOCALHOST range) although other processes saw it; it also fires when the forking *thread*
+exits. Instead each node watches its parent (``nodes/runtime.py`` ``watch_parent``, told
+the launcher's pid by ``PUMA_FORCE_ROS_PARENT_PID``) and shuts down cleanly when it is gone,
+so a SIGKILLed launcher leaves nothing running and the recorder still closes its file.
 """
 
 from __future__ import annotations
