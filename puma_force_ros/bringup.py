@@ -27,7 +27,19 @@ the other nodes are then stopped (SIGINT, SIGTERM after a grace period, SIGKILL)
 last so that it closes its file. Ctrl-C or SIGTERM to the launcher stops everything the same
 way. If a node dies unexpectedly the launcher names it, stops the others and exits with
 status 1 (nodes listed in ``--restart`` are restarted instead, at most ``--max-restarts``
-times). Unknown scenarios and bad parameter files give one error line and exit status 2.
+times; a restarted recorder writes ``<stem>.part2.mcap`` ..., read as one run by report and
+replay). Unknown scenarios and bad parameter files give one error line and exit status 2.
+
+A run is trusted only when it can be (exit 0): before starting, bringup looks for nodes of
+this graph already on the domain (``--discovery-wait``) and refuses to start beside them;
+each node shuts down when the launcher is gone (even SIGKILLed); file names carry the pid
+and a random suffix and are created exclusively. At the end the metrics cover every tick
+(the monitor's, else the recording's), and a completed run still exits 1, with one
+``error:`` line per reason, when they cannot, when the recording was not closed (killed
+recorder, full disk), when it diverged (``--max-force-n``, ``--max-joint-rad``) or, in
+realtime, when it was degraded past ``--max-late-share``, ``--max-watchdog-trips`` or
+``--max-saturated-share`` (`puma_force_ros.launch.verdict`). ``ROS_SECURITY_ENABLE=true``
+is refused in one line: SROS2 is not available with the PyPI wheels.
 
 This module is the command line; the launcher itself is the package `puma_force_ros.launch`
 (plan, supervisor, monitor, summary, run).
@@ -36,7 +48,7 @@ This module is the command line; the launcher itself is the package `puma_force_
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 import os
 from pathlib import Path
 import sys
@@ -45,6 +57,7 @@ from puma_force_ros.errors import PumaForceError
 from puma_force_ros.launch.monitor import RunMonitor
 from puma_force_ros.launch.plan import RESTARTABLE, START_ORDER, build_overrides
 from puma_force_ros.launch.run import EXIT_NODE_FAILED, EXIT_OK, EXIT_USAGE, Launcher
+from puma_force_ros.launch.verdict import HealthLimits
 from puma_force_ros.parameters import list_scenarios
 
 # The same default job as simulate (the in-plane robust circle with tuned gains, where the
@@ -96,7 +109,7 @@ def _parser() -> argparse.ArgumentParser:
     rec = p.add_mutually_exclusive_group()
     rec.add_argument('--record', type=Path, default=None, metavar='PATH',
                      help='MCAP file to write (default: '
-                          'runs/<YYYYmmdd-HHMMSS>_<scenario>_<controller>.mcap)')
+                          'runs/<YYYYmmdd-HHMMSS>_<scenario>_<controller>_<pid>-<random>.mcap)')
     rec.add_argument('--no-record', action='store_true', help='do not start the recorder')
     p.add_argument('--no-view', action='store_true',
                    help='do not start the visualization node (3D markers, robot description)')
@@ -112,12 +125,30 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--startup-timeout', type=float, default=30.0, metavar='S',
                    help='fail when the graph has not started S seconds after launch '
                         '(default: 30)')
+    p.add_argument('--discovery-wait', type=float, default=0.5, metavar='S',
+                   help='wall time to look for nodes of this graph already on the domain '
+                        'before starting (they refuse the run) (default: 0.5)')
     p.add_argument('--wait-for-subscribers', type=int, default=0, metavar='N',
                    help='further subscribers (e.g. a ros2 topic echo) of /clock, '
                         '/joint_states and /contact/wrench the plant waits for before tick 0')
     p.add_argument('--no-monitor', action='store_true',
                    help="do not follow the signals (no progress, no metrics table); only the "
                         "plant's status topic is followed")
+    limits = HealthLimits()
+    p.add_argument('--max-late-share', type=float, default=limits.max_late_share, metavar='X',
+                   help='realtime: share of late ticks (no new command) past which the run is '
+                        f'degraded and exits 1 (default: {limits.max_late_share:g})')
+    p.add_argument('--max-watchdog-trips', type=int, default=limits.max_watchdog_trips,
+                   metavar='N', help='realtime: command-watchdog brakings past which the run '
+                   f'is degraded (default: {limits.max_watchdog_trips})')
+    p.add_argument('--max-saturated-share', type=float, default=limits.max_saturated_share,
+                   metavar='X', help='share of torque-saturated ticks past which the run is '
+                   f'degraded (default: {limits.max_saturated_share:g})')
+    p.add_argument('--max-force-n', type=float, default=limits.max_force_n, metavar='N',
+                   help='peak contact force [N] past which the run diverged (default: '
+                        f'{limits.max_force_n:g})')
+    p.add_argument('--max-joint-rad', type=float, default=limits.max_joint_rad, metavar='R',
+                   help='|q| [rad] past which the run diverged (default: 2 pi)')
     p.add_argument('--summary-json', type=Path, default=None, metavar='FILE',
                    help='also write the metrics, timings and node outcomes as JSON')
     p.add_argument('--quiet', action='store_true',
@@ -131,6 +162,22 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def security_problem(env: Mapping[str, str]) -> str | None:
+    """Why the graph cannot start with ``env``'s SROS2 settings, or None.
+
+    The Fast DDS of the PyPI wheels is built without the DDS security plugins, so
+    ``ROS_SECURITY_ENABLE=true`` cannot work here (with or without a keystore); on a full ROS
+    install the nodes would need ``ROS_SECURITY_KEYSTORE`` with an enclave per node.
+    """
+    if env.get('ROS_SECURITY_ENABLE', '').strip().lower() != 'true':
+        return None
+    keystore = env.get('ROS_SECURITY_KEYSTORE', '')
+    where = (f'keystore {keystore!r}' if keystore else 'no ROS_SECURITY_KEYSTORE set')
+    return ('ROS_SECURITY_ENABLE=true, but SROS2 is not available with these wheels (their '
+            f'Fast DDS has no security plugins; {where}); unset ROS_SECURITY_ENABLE and '
+            'isolate the run with a private ROS_DOMAIN_ID and LOCALHOST discovery.')
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the process exit status."""
     args = _parser().parse_args(argv)
@@ -138,6 +185,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         for name in list_scenarios():
             print(name)
         return EXIT_OK
+    problem = security_problem(os.environ)
+    if problem is not None:
+        print(f'error: {problem}', file=sys.stderr)
+        return EXIT_USAGE
     launcher = Launcher(args)
     try:
         launcher.configure()

@@ -17,6 +17,8 @@ import sys
 import threading
 import time
 
+import yaml
+
 from puma_force_ros import graph
 from puma_force_ros.launch.monitor import RunMonitor
 from puma_force_ros.launch.plan import RunPlan, make_plan
@@ -28,6 +30,9 @@ __all__ = ['EXIT_NODE_FAILED', 'EXIT_OK', 'EXIT_USAGE', 'Launcher']
 EXIT_OK = 0
 EXIT_NODE_FAILED = 1
 EXIT_USAGE = 2
+
+#: The variable nodes/runtime.py watch_parent reads (kept literal: no rclpy import here).
+PARENT_VARIABLE = 'PUMA_FORCE_ROS_PARENT_PID'
 
 
 class _StopRequestedError(Exception):
@@ -55,6 +60,7 @@ class Launcher:
         self.stalled: str | None = None
         self.wall_start = time.time()
         self.plant_report = ''
+        self.plant_health: dict[str, str] = {}
         self._lock = threading.Lock()
         colour = (not args.no_colour and sys.stdout.isatty()
                   and os.environ.get('NO_COLOR') is None)
@@ -73,6 +79,9 @@ class Launcher:
         env['ROS_DOMAIN_ID'] = str(self.args.domain_id)
         env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = self.args.discovery_range
         env['PYTHONUNBUFFERED'] = '1'
+        # Each node shuts down when its parent is no longer this process (a SIGKILLed
+        # launcher): nodes/runtime.py watch_parent.
+        env[PARENT_VARIABLE] = str(os.getpid())
         env.setdefault('RCUTILS_CONSOLE_OUTPUT_FORMAT', '[{severity}] [{time}] {message}')
         env['RCUTILS_COLORIZED_OUTPUT'] = '0'
         # Let the children import this very package, even from an uninstalled checkout.
@@ -116,6 +125,7 @@ class Launcher:
                 self.stalled = detail
             elif state == 'complete':
                 self.plant_times['complete'] = taken
+                self.plant_health = dict(values)
                 self.plant_report = detail
                 with contextlib.suppress(KeyError, ValueError):
                     self.plant_run_wall_s = float(values['run_wall_s'])
@@ -149,6 +159,8 @@ class Launcher:
             f'(export both to join with the ros2 tools)')
         self.sink.info(f'parameters: {" + ".join(str(f) for f in self.files)} + '
                        f'{self.overrides_path}')
+        for note in self.metadata.get('warnings', []):
+            self.sink.info(f'warning: {note}')
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         self.t_start = time.monotonic()
         exit_code = EXIT_OK
@@ -162,11 +174,12 @@ class Launcher:
                     self.monitor = RunMonitor(self.scenario, a.domain_id)
                 self.observer = self.monitor or RunMonitor(self.scenario, a.domain_id,
                                                            signals=False)
+                self._refuse_shared_domain()
                 env = self._env()
                 for name in self.nodes:
                     self.children[name] = Child(name, self._argv(name), env, self.sink,
                                                 on_line=self._on_line)
-                for name in self.nodes:
+                for name in self.nodes if self.failure is None else ():
                     if name == 'plant' and self.monitor is not None:
                         # The plant waits for the monitor's subscriptions of its own topics
                         # (wait_for_subscribers), but the other nodes publish as soon as
@@ -176,7 +189,9 @@ class Launcher:
                             break
                     self._check_stop()
                     self._start(name)
-                exit_code = (self._watch() if self.failure is None else EXIT_NODE_FAILED)
+                if self.failure is None:
+                    exit_code = self._watch()
+                exit_code = EXIT_NODE_FAILED if self.failure is not None else exit_code
             except _StopRequestedError:
                 exit_code = 128 + (self.stop_signal or signal.SIGINT)
                 self.sink.clear_status()
@@ -189,12 +204,24 @@ class Launcher:
         finally:
             for s, handler in old.items():
                 signal.signal(s, handler)
-        self._report(exit_code)
+        exit_code = self._report(exit_code if self.failure is None else EXIT_NODE_FAILED)
         if self.observer is not None:
             self.observer.close()
         if self._tmp is not None:
             self._tmp.cleanup()
-        return exit_code if self.failure is None else EXIT_NODE_FAILED
+        return exit_code
+
+    def _refuse_shared_domain(self, namespace: str = '/') -> None:
+        """Fail the run (before any child starts) when nodes of this graph already run on
+        the domain in ``namespace``: two graphs there would drive each other."""
+        assert self.observer is not None
+        found = self.observer.graph_nodes_running(
+            namespace, getattr(self.args, 'discovery_wait', 0.5))
+        if found:
+            self.failure = (f'nodes of this graph already run on ROS_DOMAIN_ID='
+                            f'{self.args.domain_id}: {", ".join(found)}; stop them or pick '
+                            'another --domain-id')
+            self.sink.info(f'error: {self.failure}')
 
     def _wait_for_publishers(self) -> bool:
         """Wait until the monitor is matched with every non-plant signal publisher."""
@@ -276,11 +303,12 @@ class Launcher:
                                f'restart {child.restarts} of {self.args.max_restarts}')
                 extra: list[str] = []
                 if name == 'recorder' and self.mcap_path is not None:
-                    # A restarted recorder must not overwrite the first part of the log.
-                    path = self.mcap_path.with_name(
-                        f'{self.mcap_path.stem}.part{child.restarts + 1}.mcap')
-                    extra = ['-p', f'output_path:={path}']
-                    self.extra_logs.append(path)
+                    try:
+                        extra = self._recorder_part(child.restarts + 1)
+                    except OSError as exc:
+                        self.failure = f'cannot restart the recorder: {exc}'
+                        self.sink.info(f'error: {self.failure}; stopping the other nodes')
+                        return True
                 self._start(name, extra)
                 continue
             child.join_output(1.0)
@@ -295,6 +323,21 @@ class Launcher:
                     self.sink.info(line, name=name)
             return True
         return False
+
+    def _recorder_part(self, number: int) -> list[str]:
+        """The arguments of a restarted recorder: part ``number`` of the log,
+        ``<stem>.part<number>.mcap``, set by one more parameter file (loaded last, so it wins
+        over the overrides file's output_path, which a ``-p`` would not)."""
+        assert self.mcap_path is not None
+        stem = self.mcap_path.stem
+        path = self.mcap_path.with_name(f'{stem}.part{number}.mcap')
+        params = self.overrides_path.with_name(f'{stem}.part{number}.overrides.yaml')
+        doc = {'recorder': {'ros__parameters': {'output_path': str(path)}}}
+        with open(params, 'x', encoding='utf-8') as stream:
+            stream.write("# Generated by puma_force_ros.bringup: the restarted recorder's part.\n"
+                         + yaml.safe_dump(doc))
+        self.extra_logs.append(path)
+        return ['--params-file', str(params)]
 
     def _drain(self, quiet_s: float = 0.3, max_s: float = 3.0) -> None:
         """Let the monitor take the last messages in flight."""
@@ -328,5 +371,5 @@ class Launcher:
 
     # ----------------------------------------------------------------- report
 
-    def _report(self, exit_code: int) -> None:
-        report_run(self, exit_code)
+    def _report(self, exit_code: int) -> int:
+        return report_run(self, exit_code)
