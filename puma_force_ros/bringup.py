@@ -98,6 +98,10 @@ def _parser() -> argparse.ArgumentParser:
                      help='MCAP file to write (default: '
                           'runs/<YYYYmmdd-HHMMSS>_<scenario>_<controller>.mcap)')
     rec.add_argument('--no-record', action='store_true', help='do not start the recorder')
+    p.add_argument('--compose', action='store_true',
+                   help='run every node composed in ONE process on one executor (same node '
+                        'names, parameters, topics and services; default: one process per '
+                        'node)')
     p.add_argument('--no-view', action='store_true',
                    help='do not start the visualization node (3D markers, robot description)')
     p.add_argument('--run-dir', type=Path, default=Path('runs'), metavar='DIR',

@@ -18,12 +18,17 @@ import threading
 import time
 
 from puma_force_ros import graph
+from puma_force_ros.errors import ConfigurationError
 from puma_force_ros.launch.monitor import RunMonitor
 from puma_force_ros.launch.plan import RunPlan, make_plan
 from puma_force_ros.launch.summary import report_run
 from puma_force_ros.launch.supervisor import Child, LogSink, describe_status, stop_children
 
-__all__ = ['EXIT_NODE_FAILED', 'EXIT_OK', 'EXIT_USAGE', 'Launcher']
+__all__ = ['CONTAINER', 'EXIT_NODE_FAILED', 'EXIT_OK', 'EXIT_USAGE', 'Launcher']
+
+#: The one child of ``--compose``: every node in one process (nodes/container.py).
+CONTAINER = 'container'
+CONTAINER_MODULE = 'puma_force_ros.nodes.container'
 
 EXIT_OK = 0
 EXIT_NODE_FAILED = 1
@@ -64,6 +69,11 @@ class Launcher:
 
     def configure(self) -> None:
         """Resolve the scenario, validate every parameter, write the overrides file."""
+        self.compose = bool(getattr(self.args, 'compose', False))
+        if self.compose and self.args.restart.strip():
+            raise ConfigurationError(
+                '--restart cannot be used with --compose: the composed nodes share one '
+                'process, so none can be restarted alone; drop one of the two options.')
         self.plan = make_plan(self.args)
         for name in RunPlan.__dataclass_fields__:
             setattr(self, name, getattr(self.plan, name))
@@ -73,7 +83,10 @@ class Launcher:
         env['ROS_DOMAIN_ID'] = str(self.args.domain_id)
         env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = self.args.discovery_range
         env['PYTHONUNBUFFERED'] = '1'
-        env.setdefault('RCUTILS_CONSOLE_OUTPUT_FORMAT', '[{severity}] [{time}] {message}')
+        # One process per node: the launcher's prefix names the node; composed, the line must.
+        env.setdefault('RCUTILS_CONSOLE_OUTPUT_FORMAT',
+                       '[{severity}] [{time}] [{name}] {message}' if self.compose
+                       else '[{severity}] [{time}] {message}')
         env['RCUTILS_COLORIZED_OUTPUT'] = '0'
         # Let the children import this very package, even from an uninstalled checkout.
         root = str(Path(__file__).resolve().parent.parent.parent)
@@ -83,8 +96,12 @@ class Launcher:
         return env
 
     def _argv(self, node: str) -> list[str]:
-        module = self.args.node_module.format(
-            node=node, module=graph.node(node).module).split()
+        if node == CONTAINER:
+            module = self.args.node_module.format(node=node, module=CONTAINER_MODULE).split()
+            module += ['--nodes', ','.join(self.nodes)]
+        else:
+            module = self.args.node_module.format(
+                node=node, module=graph.node(node).module).split()
         argv = [sys.executable, '-m', *module, '--ros-args']
         for f in (*self.files, self.overrides_path):
             argv += ['--params-file', str(f)]
@@ -163,10 +180,12 @@ class Launcher:
                 self.observer = self.monitor or RunMonitor(self.scenario, a.domain_id,
                                                            signals=False)
                 env = self._env()
-                for name in self.nodes:
+                # Composed: one child, the container, holding every node (it ends as the
+                # plant does); else one child per node.
+                for name in ([CONTAINER] if self.compose else self.nodes):
                     self.children[name] = Child(name, self._argv(name), env, self.sink,
                                                 on_line=self._on_line)
-                for name in self.nodes:
+                for name in self.children:
                     if name == 'plant' and self.monitor is not None:
                         # The plant waits for the monitor's subscriptions of its own topics
                         # (wait_for_subscribers), but the other nodes publish as soon as
@@ -263,10 +282,10 @@ class Launcher:
             code = child.poll()
             if code is None:
                 continue
-            if name == 'plant' and code == 0:
+            if name in ('plant', CONTAINER) and code == 0:
                 self.complete = True
                 self.sink.clear_status()
-                self.sink.info('plant exited with status 0: scenario complete')
+                self.sink.info(f'{name} exited with status 0: scenario complete')
                 return True
             if name in self.restartable and child.restarts < self.args.max_restarts:
                 child.join_output(1.0)

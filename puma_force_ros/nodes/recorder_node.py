@@ -283,15 +283,18 @@ class RecorderNode(Node):
         self._topics[topic] = entry
         self.get_logger().debug(f'Recording {topic} ({type_name})')
 
-    def _callback(self, entry: _Topic) -> Callable[[bytes, Any], None]:
-        def on_message(data: bytes, info: Any) -> None:
-            self._write(entry, data, info)
+    def _callback(self, entry: _Topic) -> Callable[[bytes], None]:
+        # One argument, no message info: rclpy 9.1.2's EventsExecutor fails ('SystemError:
+        # null argument to internal routine') on a callback that asks for it. The receive
+        # time is then the callback's; the drained messages below carry their own.
+        def on_message(data: bytes) -> None:
+            self._write(entry, data, None)
             self._drain(entry, DRAIN_BATCH)
 
         return on_message
 
     def _write(self, entry: _Topic, data: bytes, info: Any) -> None:
-        received = info['received_timestamp'] or time.time_ns()
+        received = (info['received_timestamp'] if info is not None else 0) or time.time_ns()
         stamp = entry.stamp(data) if entry.stamp is not None else None
         self._log.write(entry.name, data, received, received if stamp is None else stamp)
         entry.count += 1

@@ -5,8 +5,10 @@ script's ``main``), wall-clock (steady) timers that keep running without /clock,
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
+import gc
 import os
+import time
 from typing import Any
 
 import rclpy
@@ -30,6 +32,7 @@ __all__ = [
     'Rejections',
     'make_executor',
     'run_node',
+    'run_nodes',
     'steady_timer',
 ]
 
@@ -118,13 +121,20 @@ EXECUTOR_VARIABLE = 'PUMA_FORCE_ROS_EXECUTOR'
 EXECUTORS = ('single', 'events')
 
 
-def make_executor(kind: str | None = None, **kwargs: Any) -> Any:
+def make_executor(kind: str | None = None, default: str = 'single', **kwargs: Any) -> Any:
     """The executor a node process spins: 'single' (rclpy's SingleThreadedExecutor) or
-    'events' (rclpy's experimental, C++ EventsExecutor, several times faster here).
+    'events' (rclpy's experimental, C++ EventsExecutor).
 
-    ``kind`` defaults to the environment variable ``PUMA_FORCE_ROS_EXECUTOR``, else 'single'.
+    ``kind`` defaults to the environment variable ``PUMA_FORCE_ROS_EXECUTOR``, else
+    ``default``: 'single' for one node per process (the events executor was no faster there:
+    346 against 387 cycles/s), 'events' for the composed container, where the single
+    executor rebuilds one wait set of every node's entities on each wake-up (851 against 311
+    cycles/s; benchmarks/results/graph.json). Known limits of the events executor in rclpy
+    9.1.2, which the nodes avoid: ``spin_once()`` without a timeout never returns, and a
+    subscription callback taking the message info fails with 'SystemError: null argument to
+    internal routine'.
     """
-    kind = kind or os.environ.get(EXECUTOR_VARIABLE, 'single')
+    kind = kind or os.environ.get(EXECUTOR_VARIABLE, default)
     if kind == 'events':
         from rclpy.experimental import EventsExecutor
 
@@ -147,30 +157,62 @@ def run_node(
     traceback); Ctrl-C and an external shutdown (SIGTERM) give 0; ``done(node)`` returning
     a status ends the spin with it (the plant's 'scenario complete' gives 0).
     """
+    return run_nodes(
+        [node_factory], args,
+        done=None if done is None else (lambda nodes: done(nodes[0])))
+
+
+def run_nodes(
+    node_factories: Sequence[Callable[[], Node]],
+    args: list[str] | None = None,
+    done: Callable[[list[Any]], int | None] | None = None,
+    drain_s: float = 0.0,
+    executor_kind: str = 'single',
+) -> int:
+    """Init, build every node, spin them all on ONE executor, shut down; the exit status.
+
+    `run_node` with one factory; the composed container (`puma_force_ros.nodes.container`)
+    with every node of the graph. ``done(nodes)`` returning a status ends the spin: the
+    executor then keeps spinning up to ``drain_s`` [s] so that the messages in flight reach
+    the other nodes of the process (a recorder), and the nodes are destroyed in reverse
+    order of ``node_factories`` (the first one last). A configuration error of any node
+    gives status 2, as for one node. ``executor_kind`` is `make_executor`'s default.
+
+    Once the nodes are built, what start-up allocated is collected and frozen (``gc.freeze``):
+    the collector then never walks those objects again, so a collection during a tick is
+    short and rare (the young generation only holds a tick's garbage).
+    """
     rclpy.init(args=args)
-    node: Node | None = None
+    nodes: list[Node] = []
     try:
         try:
-            node = node_factory()
+            for factory in node_factories:
+                nodes.append(factory())
         except PumaForceError as exc:
             rclpy.logging.get_logger('puma_force_ros').error(f'invalid configuration: {exc}')
             return 2
-        executor = make_executor()
-        executor.add_node(node)
+        executor = make_executor(default=executor_kind)
+        for node in nodes:
+            executor.add_node(node)
+        gc.collect()
+        gc.freeze()
         # SingleThreadedExecutor: no timeout, since with one it makes a new rcl timer and adds
         # it to the wait set on every wake-up; ``done`` changes only in callbacks, after which
         # spin_once returns, and a shutdown wakes the wait. The EventsExecutor needs one: its
         # spin_once() without a timeout never returns here (rclpy 9.1.2).
         timeout_s = None if isinstance(executor, SingleThreadedExecutor) else 0.1
         while rclpy.ok():
-            status = done(node) if done is not None else None
+            status = done(nodes) if done is not None else None
             if status is not None:
+                end = time.monotonic() + drain_s
+                while drain_s > 0 and rclpy.ok() and time.monotonic() < end:
+                    executor.spin_once(timeout_sec=min(0.02, drain_s))
                 return status
             executor.spin_once(timeout_sec=timeout_s)
         return 0
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
     finally:
-        if node is not None:
+        for node in reversed(nodes):
             node.destroy_node()
         rclpy.try_shutdown()
