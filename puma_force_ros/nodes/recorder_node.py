@@ -141,13 +141,14 @@ def _check_patterns(values: Mapping[str, Any]) -> None:
 class _Topic:
     """A recorded topic: its subscription, stamp reader and message count."""
 
-    __slots__ = ('count', 'name', 'stamp', 'subscription', 'type_name')
+    __slots__ = ('count', 'last_received_ns', 'name', 'stamp', 'subscription', 'type_name')
 
     def __init__(self, name: str, type_name: str) -> None:
         self.name = name
         self.type_name = type_name
         self.stamp = stamp_reader(type_name)
         self.count = 0
+        self.last_received_ns = 0
         self.subscription: Any = None
 
 
@@ -286,7 +287,8 @@ class RecorderNode(Node):
     def _callback(self, entry: _Topic) -> Callable[[bytes], None]:
         # One argument, no message info: rclpy 9.1.2's EventsExecutor fails ('SystemError:
         # null argument to internal routine') on a callback that asks for it. The receive
-        # time is then the callback's; the drained messages below carry their own.
+        # time is then the callback's; the drained messages below carry their own (made
+        # monotonic per topic in `_write`).
         def on_message(data: bytes) -> None:
             self._write(entry, data, None)
             self._drain(entry, DRAIN_BATCH)
@@ -295,6 +297,11 @@ class RecorderNode(Node):
 
     def _write(self, entry: _Topic, data: bytes, info: Any) -> None:
         received = (info['received_timestamp'] if info is not None else 0) or time.time_ns()
+        # Never before the previous message of the topic: a callback's message is stamped at
+        # the callback, after the receive times of the messages drained behind it, and the
+        # log's order must stay the order of arrival (e.g. the k-th command is tick k's).
+        received = max(received, entry.last_received_ns + 1)
+        entry.last_received_ns = received
         stamp = entry.stamp(data) if entry.stamp is not None else None
         self._log.write(entry.name, data, received, received if stamp is None else stamp)
         entry.count += 1

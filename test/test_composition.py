@@ -1,0 +1,206 @@
+"""Invariant 10: the graph composed in one process (``bringup --compose``) is the same graph.
+
+- Both layouts, one process per node and composed, run a lockstep scenario through the real
+  launcher; the recording reads back equal to the offline simulator's log to round-off.
+- A ROS tool (a node on its own context of the same private domain, rclpy's graph API: what
+  ``ros2 node list / topic list -t / service list`` read) sees the same node names, the same
+  publishers and subscriptions per node with their types and the same services (the
+  parameter services) in both layouts.
+- The container refuses what it cannot do: an unknown node, ``--restart`` with
+  ``--compose``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+from typing import Any
+
+import numpy as np
+import pytest
+from recording_helpers import DURATION_S, SCENARIO, offline_result, short_parameters
+from ros_helpers import spin_until
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
+
+REPO = Path(__file__).resolve().parent.parent
+LAYOUTS = {'processes': [], 'composed': ['--compose']}
+
+
+def _env(domain_id: int) -> dict[str, str]:
+    env = dict(os.environ)
+    env['PYTHONPATH'] = os.pathsep.join(p for p in (str(REPO), env.get('PYTHONPATH', '')) if p)
+    env['PYTHONUNBUFFERED'] = '1'
+    env['NO_COLOR'] = '1'
+    env['ROS_DOMAIN_ID'] = str(domain_id)
+    return env
+
+
+def _bringup_argv(domain_id: int, *args: str) -> list[str]:
+    return [sys.executable, '-m', 'puma_force_ros.bringup', '--domain-id', str(domain_id),
+            '--quiet', *args]
+
+
+@pytest.mark.parametrize('layout', list(LAYOUTS))
+def test_lockstep_run_equals_offline_in_both_layouts(
+        layout: str, tmp_path: Path, ros_domain_id: int) -> None:
+    from puma_force_ros.io.offline import read_run, write_simulation_mcap
+
+    path = tmp_path / 'run.mcap'
+    proc = subprocess.run(
+        _bringup_argv(ros_domain_id, '--scenario', SCENARIO, '--duration', str(DURATION_S),
+                      '--controller', 'classical', '--mode', 'lockstep', '--no-view',
+                      '--no-monitor', '--record', str(path), *LAYOUTS[layout]),
+        cwd=REPO, env=_env(ros_domain_id), capture_output=True, text=True, timeout=150)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    if layout == 'composed':
+        assert 'started container pid' in proc.stdout
+    params = short_parameters('classical')
+    # The offline run as a log, read back the same way (as test_recording compares them).
+    write_simulation_mcap(offline_result(params), tmp_path / 'offline.mcap', parameters=params)
+    offline = read_run(tmp_path / 'offline.mcap')
+    graph_run = read_run(path)
+    np.testing.assert_array_equal(graph_run.t, offline.t)
+    assert graph_run.signals, 'nothing was recorded'
+    for name, values in graph_run.signals.items():
+        np.testing.assert_allclose(values, offline.signals[name], rtol=0, atol=1e-12,
+                                   err_msg=name)
+    assert graph_run.saturations == offline.saturations
+
+
+class _Tool:
+    """A node on its own context that reads the graph as the ros2 CLI does."""
+
+    def __init__(self, domain_id: int) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node('tool', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def snapshot(self) -> dict[str, Any]:
+        """{node: {'pub': ..., 'sub': ..., 'srv': ...}} of every node but the tool."""
+        out: dict[str, Any] = {}
+        for name, ns in self.node.get_node_names_and_namespaces():
+            if name == 'tool':
+                continue
+            try:
+                pubs = self.node.get_publisher_names_and_types_by_node(name, ns)
+                subs = self.node.get_subscriber_names_and_types_by_node(name, ns)
+                srvs = self.node.get_service_names_and_types_by_node(name, ns)
+            except Exception:  # noqa: BLE001 - the node went away between the two calls
+                continue
+            out[f'{ns.rstrip("/")}/{name}'] = {
+                'pub': sorted((t, tuple(ty)) for t, ty in pubs),
+                'sub': sorted((t, tuple(ty)) for t, ty in subs),
+                'srv': sorted((s, tuple(ty)) for s, ty in srvs),
+            }
+        return out
+
+    def close(self) -> None:
+        import rclpy
+
+        self.executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown(context=self.context)
+
+
+def _missing(snap: dict[str, Any]) -> list[str]:
+    """What the tool does not see yet of the graph held at tick 0: every node with its
+    contract publishers, its loop inputs (the gates open once downstream is matched) and its
+    parameter services."""
+    from puma_force_ros import graph
+
+    nodes = ('plant', 'ft_sensor', 'trajectory', 'controller', 'visualization')
+    missing = [f'node /{n}' for n in nodes if f'/{n}' not in snap]
+    if missing:
+        return missing
+    for spec in graph.TOPIC_SPECS:
+        owner = f'/{spec.publisher}'
+        if owner in snap and spec.ros_name not in {t for t, _ in snap[owner]['pub']}:
+            missing.append(f'{owner} publishing {spec.ros_name}')
+    inputs = {'/trajectory': {'/clock'}, '/ft_sensor': {'/contact/wrench'},
+              '/controller': {'/joint_states', '/ft_sensor/wrench', '/reference/trajectory',
+                              '/reference/wrench'},
+              '/plant': {'/effort_controller/commands'}}
+    for owner, topics in inputs.items():
+        missing += [f'{owner} subscribing {t}'
+                    for t in sorted(topics - {t for t, _ in snap[owner]['sub']})]
+    # (the view node offers no parameter services)
+    missing += [f'/{n} parameter services' for n in nodes[:4]
+                if not any(s.endswith('/describe_parameters') for s, _ in snap[f'/{n}']['srv'])]
+    return missing
+
+
+@pytest.fixture
+def tool(ros_domain_id: int) -> Iterator[_Tool]:
+    t = _Tool(ros_domain_id)
+    try:
+        yield t
+    finally:
+        t.close()
+
+
+def _graph_of(layout: str, domain_id: int, tool: _Tool, tmp_path: Path) -> dict[str, Any]:
+    """The tool's view of a launched graph held at tick 0 (the plant waits for one more
+    subscriber that never comes, so nothing changes while it is read)."""
+    proc = subprocess.Popen(
+        _bringup_argv(domain_id, '--scenario', SCENARIO, '--no-record', '--no-monitor',
+                      '--wait-for-subscribers', '1', '--run-dir', str(tmp_path),
+                      *LAYOUTS[layout]),
+        cwd=REPO, env=_env(domain_id), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        text=True, start_new_session=True)
+    try:
+        state: dict[str, Any] = {}
+
+        def ready() -> bool:
+            assert proc.poll() is None, f'the launcher ended: {proc.communicate()[0]}'
+            state['snap'] = tool.snapshot()
+            state['missing'] = _missing(state['snap'])
+            return not state['missing']
+
+        spin_until(tool.executor, ready, 90.0, step_s=0.1,
+                   message=lambda: f'{layout}: the tool misses {state.get("missing")}')
+        return state['snap']
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(30.0)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(5.0)
+
+
+def test_composed_graph_is_the_same_graph_to_a_tool(
+        tool: _Tool, ros_domain_id: int, tmp_path: Path) -> None:
+    processes = _graph_of('processes', ros_domain_id, tool, tmp_path / 'a')
+    # The first graph must be gone before the second is read (same domain, same names).
+    spin_until(tool.executor, lambda: '/plant' not in tool.snapshot(), 30.0, step_s=0.1,
+               message='the first graph did not leave')
+    composed = _graph_of('composed', ros_domain_id, tool, tmp_path / 'b')
+    # The launcher's own observer node is the same in both; the container adds no node.
+    assert sorted(composed) == sorted(processes)
+    for name in processes:
+        for kind in ('pub', 'sub', 'srv'):
+            assert composed[name][kind] == processes[name][kind], (name, kind)
+
+
+def test_container_refuses_unknown_nodes_and_restart_with_compose(
+        ros_domain_id: int) -> None:
+    proc = subprocess.run(
+        [sys.executable, '-m', 'puma_force_ros.nodes.container', '--nodes', 'plant,pilot'],
+        cwd=REPO, env=_env(ros_domain_id), capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert "unknown ['pilot']" in proc.stderr
+    proc = subprocess.run(_bringup_argv(ros_domain_id, '--compose', '--restart', 'ft_sensor'),
+                          cwd=REPO, env=_env(ros_domain_id), capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2
+    assert '--restart cannot be used with --compose' in proc.stderr
