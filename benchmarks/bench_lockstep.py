@@ -5,9 +5,12 @@
 Runs ``python -m puma_force_ros.bringup --scenario <s> --quiet`` in three set-ups, each
 ``--runs`` times, and reports the median:
 
-- ``bare``: ``--no-record --no-monitor`` (plant, ft_sensor, trajectory, controller only);
-- ``recorder``: ``--no-monitor`` plus the recorder writing MCAP;
-- ``full``: the default launch (recorder and the launcher's monitor).
+- ``bare``: ``--no-record --no-monitor --no-view`` (plant, ft_sensor, trajectory,
+  controller only);
+- ``recorder``: ``--no-monitor --no-view`` plus the recorder writing MCAP;
+- ``full``: the default launch (recorder, view node and the launcher's monitor);
+- ``composed_bare``, ``composed``: ``bare`` and ``full`` with ``--compose`` (every node in
+  one process on one executor).
 
 Cycles/s = ticks / wall time from the plant's 'graph matched' line (tick 0) to its
 'scenario complete' line, so process start-up and discovery are not counted. Target:
@@ -34,9 +37,11 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_common import REPO_ROOT, machine, machine_line, ros_env, write_result  # noqa: E402
 
 SETUPS = {
-    'bare': ['--no-record', '--no-monitor'],
-    'recorder': ['--no-monitor'],
+    'bare': ['--no-record', '--no-monitor', '--no-view'],
+    'recorder': ['--no-monitor', '--no-view'],
     'full': [],
+    'composed_bare': ['--compose', '--no-record', '--no-monitor', '--no-view'],
+    'composed': ['--compose'],
 }
 
 
@@ -70,7 +75,7 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument('--runs', type=int, default=3)
     p.add_argument('--scenario', default='tilted_circle_robust')
-    p.add_argument('--setups', default=','.join(SETUPS),
+    p.add_argument('--setups', default='bare,recorder,full',
                    help=f'comma-separated subset of {list(SETUPS)}')
     p.add_argument('--duration', type=float, default=None, help='override duration_s [s]')
     p.add_argument('--domain-id', type=int, default=80, help='first domain id used')

@@ -40,7 +40,8 @@ LATE = re.compile(r'(\d+) late')
 
 
 def run_rate(rate_hz: float, seconds: float, domain_id: int, scenario: str,
-             record: bool) -> dict:
+             record: bool, extra: list[str] | None = None,
+             allow_failure: bool = False) -> dict:
     os.environ.update(ros_env(domain_id))
     observer = RealtimeObserver(domain_id)
     with tempfile.TemporaryDirectory(prefix='bench_realtime_') as tmp:
@@ -49,7 +50,7 @@ def run_rate(rate_hz: float, seconds: float, domain_id: int, scenario: str,
                 '--mode', 'realtime', '--duration', str(seconds),
                 '--param', f'control_period_s={1.0 / rate_hz!r}', '--no-monitor', '--quiet',
                 '--wait-for-subscribers', '1', '--domain-id', str(domain_id),
-                '--summary-json', str(summary)]
+                '--summary-json', str(summary), *(extra or [])]
         args += ['--record', str(Path(tmp) / 'run.mcap')] if record else ['--no-record']
         try:
             proc = subprocess.run(args, cwd=REPO_ROOT, env=ros_env(domain_id),
@@ -58,7 +59,7 @@ def run_rate(rate_hz: float, seconds: float, domain_id: int, scenario: str,
             states, commands = observer.take_window()
         finally:
             observer.close()
-        if proc.returncode != 0 or not summary.exists():
+        if not summary.exists() or (proc.returncode != 0 and not allow_failure):
             raise RuntimeError(f'bringup failed ({proc.returncode}):\n{proc.stdout}\n'
                                f'{proc.stderr}')
         data = json.loads(summary.read_text())
@@ -76,6 +77,8 @@ def run_rate(rate_hz: float, seconds: float, domain_id: int, scenario: str,
                   'late_share': int(late_match.group(1)) / ticks if late_match else None,
                   'plant_run_wall_s': data.get('plant_run_wall_s')},
         'final_lines': data.get('final_lines', {}),
+        'exit_code': proc.returncode,
+        'failure': data.get('failure'),
     }
 
 

@@ -298,6 +298,9 @@ class PlantNode(Node):
     def _realtime_tick(self) -> None:
         if self.done is not None:
             return
+        # A command that arrived before this tick counts for it, even when the executor
+        # handles the timer first (it does when both are ready in one wake-up).
+        self.endpoints.take_queued()
         if self._new_command is not None:
             self._held = self._new_command
             self._new_command = None
