@@ -27,6 +27,7 @@ import argparse
 from collections.abc import Iterator
 import contextlib
 import os
+import re
 import statistics
 import subprocess
 import sys
@@ -38,6 +39,8 @@ from bench_common import machine, machine_line, percentiles_ms, write_result  # 
 import bench_lockstep  # noqa: E402
 import bench_rclpy_roundtrip  # noqa: E402
 import bench_realtime  # noqa: E402
+
+MATCHED = re.compile(r'\[(\d+\.\d+)\](?: \[plant\])? graph matched')
 
 LOCKSTEP = {
     'processes_bare': 'bare',
@@ -64,14 +67,15 @@ def lockstep_rows(runs: int, scenario: str, domain: int) -> tuple[dict, int]:
     for row, setup in LOCKSTEP.items():
         samples = []
         for _ in range(runs):
-            t0 = time.monotonic()
-            data = bench_lockstep.run_once(scenario, setup, domain, [], None)
-            process_s = time.monotonic() - t0
+            t0 = time.time()
+            data = bench_lockstep.run_once(scenario, setup, domain, [], None, quiet=False)
+            process_s = time.time() - t0
             domain += 1
-            before_clock = process_s - data['wall_s']  # launcher start-up and exit
+            # the plant's log line of tick 0 carries its wall time [s since the epoch]
+            matched = MATCHED.search(data['stdout'])
             samples.append({
                 'cycles_per_s': data['ticks_per_s'],
-                'launch_to_first_tick_s': before_clock + data['startup_s'],
+                'launch_to_first_tick_s': float(matched.group(1)) - t0 if matched else None,
                 'startup_s_launcher_clock': data['startup_s'],
                 'process_wall_s': process_s,
                 'plant_report': data['plant_report'],
@@ -81,7 +85,7 @@ def lockstep_rows(runs: int, scenario: str, domain: int) -> tuple[dict, int]:
         rows[row] = {
             'median_cycles_per_s': statistics.median(s['cycles_per_s'] for s in samples),
             'median_launch_to_first_tick_s': statistics.median(
-                s['launch_to_first_tick_s'] for s in samples),
+                s['launch_to_first_tick_s'] or float('nan') for s in samples),
             'runs': samples,
         }
     return rows, domain

@@ -46,11 +46,12 @@ SETUPS = {
 
 
 def run_once(scenario: str, setup: str, domain_id: int, extra: list[str],
-             profile_dir: Path | None) -> dict:
+             profile_dir: Path | None, quiet: bool = True) -> dict:
     with tempfile.TemporaryDirectory(prefix='bench_lockstep_') as tmp:
         summary = Path(tmp) / 'summary.json'
         args = [sys.executable, '-m', 'puma_force_ros.bringup', '--scenario', scenario,
-                '--mode', 'lockstep', '--quiet', '--domain-id', str(domain_id),
+                '--mode', 'lockstep', *(['--quiet'] if quiet else []),
+                '--domain-id', str(domain_id), '--no-colour',
                 '--summary-json', str(summary), *SETUPS[setup], *extra]
         if '--no-record' not in SETUPS[setup]:
             args += ['--record', str(Path(tmp) / 'run.mcap')]
@@ -68,6 +69,7 @@ def run_once(scenario: str, setup: str, domain_id: int, extra: list[str],
         data = json.loads(summary.read_text())
         mcap = Path(tmp) / 'run.mcap'
         data['mcap_bytes'] = mcap.stat().st_size if mcap.exists() else None
+        data['stdout'] = proc.stdout
         return data
 
 
