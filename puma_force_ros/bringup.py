@@ -16,7 +16,10 @@ where the generated overrides file holds the command-line choices (controller ``
 ``mode``, ``duration_s``, ``--param`` values, ``use_sim_time: true`` for every node but the
 plant, and the recorder's ``output_path`` and ``run_metadata_json``). Children run in their
 own process groups with a private ``ROS_DOMAIN_ID`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE``;
-their output is printed line by line behind the node name.
+their output is printed line by line behind the node name. With ``--compose`` one process,
+``python -m puma_force_ros.nodes.container --nodes <all> --ros-args <the same files>``, holds
+every node on one executor instead: the same node names, parameters, topics and services
+(its log lines name the node); ``--restart`` is refused with it.
 
 An in-process monitor node follows /clock and the controller's signals to show progress (sim
 time, real-time factor, |F_d - F_e|) and collects F_e, F_d, X, X_d and v per tick to print the
