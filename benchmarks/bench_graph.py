@@ -42,6 +42,8 @@ import bench_realtime  # noqa: E402
 
 MATCHED = re.compile(r'\[(\d+\.\d+)\](?: \[plant\])? graph matched')
 
+SATURATED = re.compile(r'(\d+) saturated')
+
 LOCKSTEP = {
     'processes_bare': 'bare',
     'processes_default': 'full',
@@ -110,6 +112,10 @@ def realtime_rows(seconds: float, scenario: str, domain: int) -> tuple[dict, int
                 'latency_max_ms': lat['max'], 'exit_code': r['exit_code'],
                 'diverged': diverged, 'failure': r.get('failure'),
                 'plant_report': r['plant']['report'],
+                # wall time of the 60 s: longer when the plant's timer skipped periods
+                'plant_run_wall_s': r['plant']['plant_run_wall_s'],
+                'saturated_ticks': int(m.group(1)) if (m := SATURATED.search(
+                    r['plant']['report'] or '')) else None,
             }
             print(f'  {row:18s} late {100 * (r["observed"]["late_share"] or 0):5.2f} % '
                   f'(plant {100 * (r["plant"]["late_share"] or 0):5.2f} %), p50 '
