@@ -22,13 +22,17 @@ from typing import Any
 
 import numpy as np
 import pytest
-from recording_helpers import DURATION_S, SCENARIO, offline_result, short_parameters
+from recording_helpers import SCENARIO, offline_result, short_parameters
 from ros_helpers import spin_until
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
 
 REPO = Path(__file__).resolve().parent.parent
 LAYOUTS = {'processes': [], 'composed': ['--compose']}
+#: Long enough for the recorder, which finds the controller's topics by periodic discovery,
+#: to subscribe to them before the run ends (a run of 0.3 s can end first: then the log
+#: lacks ticks, whatever the layout).
+RUN_S = 2.0
 
 
 def _env(domain_id: int) -> dict[str, str]:
@@ -52,7 +56,7 @@ def test_lockstep_run_equals_offline_in_both_layouts(
 
     path = tmp_path / 'run.mcap'
     proc = subprocess.run(
-        _bringup_argv(ros_domain_id, '--scenario', SCENARIO, '--duration', str(DURATION_S),
+        _bringup_argv(ros_domain_id, '--scenario', SCENARIO, '--duration', str(RUN_S),
                       '--controller', 'classical', '--mode', 'lockstep', '--no-view',
                       '--no-monitor', '--record', str(path), *LAYOUTS[layout]),
         cwd=REPO, env=_env(ros_domain_id), capture_output=True, text=True, timeout=150)
@@ -60,6 +64,8 @@ def test_lockstep_run_equals_offline_in_both_layouts(
     if layout == 'composed':
         assert 'started container pid' in proc.stdout
     params = short_parameters('classical')
+    for values in params.values():
+        values['duration_s'] = RUN_S
     # The offline run as a log, read back the same way (as test_recording compares them).
     write_simulation_mcap(offline_result(params), tmp_path / 'offline.mcap', parameters=params)
     offline = read_run(tmp_path / 'offline.mcap')
@@ -119,7 +125,8 @@ def _missing(snap: dict[str, Any]) -> list[str]:
     from puma_force_ros import graph
 
     nodes = ('plant', 'ft_sensor', 'trajectory', 'controller', 'visualization')
-    missing = [f'node /{n}' for n in nodes if f'/{n}' not in snap]
+    # the launcher's observer of /plant/status is a node of both layouts too
+    missing = [f'node /{n}' for n in (*nodes, 'bringup_monitor') if f'/{n}' not in snap]
     if missing:
         return missing
     for spec in graph.TOPIC_SPECS:
