@@ -25,8 +25,9 @@ lockstep
     publishers is logged (again after each further timeout) and counted; the plant keeps
     waiting.
 realtime
-    A wall timer at T_e advances the plant holding the latest command (zero-order hold).
-    Late ticks (no new command since the previous tick) and the command latency (wall time
+    A wall timer at T_e advances the plant holding the latest command (zero-order hold);
+    each tick first takes the commands already queued. Late ticks (no new command since the
+    previous tick) and the command latency (wall time
     from publishing tick k to the next command) are counted. After ``command_timeout_ticks``
     ticks without a command the watchdog brakes: it applies ``Plant.brake_torque`` (the true
     gravity torque minus ``brake_damping_n_m_s`` times the joint rates) until commands
