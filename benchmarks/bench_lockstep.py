@@ -5,9 +5,12 @@
 Runs ``python -m puma_force_ros.bringup --scenario <s> --quiet`` in three set-ups, each
 ``--runs`` times, and reports the median:
 
-- ``bare``: ``--no-record --no-monitor`` (plant, ft_sensor, trajectory, controller only);
-- ``recorder``: ``--no-monitor`` plus the recorder writing MCAP;
-- ``full``: the default launch (recorder and the launcher's monitor).
+- ``bare``: ``--no-record --no-monitor --no-view`` (plant, ft_sensor, trajectory,
+  controller only);
+- ``recorder``: ``--no-monitor --no-view`` plus the recorder writing MCAP;
+- ``full``: the default launch (recorder, view node and the launcher's monitor);
+- ``composed_bare``, ``composed``: ``bare`` and ``full`` with ``--compose`` (every node in
+  one process on one executor).
 
 Cycles/s = ticks / wall time from the plant's 'graph matched' line (tick 0) to its
 'scenario complete' line, so process start-up and discovery are not counted. Target:
@@ -34,18 +37,21 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_common import REPO_ROOT, machine, machine_line, ros_env, write_result  # noqa: E402
 
 SETUPS = {
-    'bare': ['--no-record', '--no-monitor'],
-    'recorder': ['--no-monitor'],
+    'bare': ['--no-record', '--no-monitor', '--no-view'],
+    'recorder': ['--no-monitor', '--no-view'],
     'full': [],
+    'composed_bare': ['--compose', '--no-record', '--no-monitor', '--no-view'],
+    'composed': ['--compose'],
 }
 
 
 def run_once(scenario: str, setup: str, domain_id: int, extra: list[str],
-             profile_dir: Path | None) -> dict:
+             profile_dir: Path | None, quiet: bool = True) -> dict:
     with tempfile.TemporaryDirectory(prefix='bench_lockstep_') as tmp:
         summary = Path(tmp) / 'summary.json'
         args = [sys.executable, '-m', 'puma_force_ros.bringup', '--scenario', scenario,
-                '--mode', 'lockstep', '--quiet', '--domain-id', str(domain_id),
+                '--mode', 'lockstep', *(['--quiet'] if quiet else []),
+                '--domain-id', str(domain_id), '--no-colour',
                 '--summary-json', str(summary), *SETUPS[setup], *extra]
         if '--no-record' not in SETUPS[setup]:
             args += ['--record', str(Path(tmp) / 'run.mcap')]
@@ -63,6 +69,7 @@ def run_once(scenario: str, setup: str, domain_id: int, extra: list[str],
         data = json.loads(summary.read_text())
         mcap = Path(tmp) / 'run.mcap'
         data['mcap_bytes'] = mcap.stat().st_size if mcap.exists() else None
+        data['stdout'] = proc.stdout
         return data
 
 
@@ -70,7 +77,7 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument('--runs', type=int, default=3)
     p.add_argument('--scenario', default='tilted_circle_robust')
-    p.add_argument('--setups', default=','.join(SETUPS),
+    p.add_argument('--setups', default='bare,recorder,full',
                    help=f'comma-separated subset of {list(SETUPS)}')
     p.add_argument('--duration', type=float, default=None, help='override duration_s [s]')
     p.add_argument('--domain-id', type=int, default=80, help='first domain id used')

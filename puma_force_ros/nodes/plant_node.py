@@ -25,8 +25,9 @@ lockstep
     publishers is logged (again after each further timeout) and counted; the plant keeps
     waiting.
 realtime
-    A wall timer at T_e advances the plant holding the latest command (zero-order hold).
-    Late ticks (no new command since the previous tick) and the command latency (wall time
+    A wall timer at T_e advances the plant holding the latest command (zero-order hold);
+    each tick first takes the commands already queued. Late ticks (no new command since the
+    previous tick) and the command latency (wall time
     from publishing tick k to the next command) are counted. After ``command_timeout_ticks``
     ticks without a command the watchdog brakes: it applies ``Plant.brake_torque`` (the true
     gravity torque minus ``brake_damping_n_m_s`` times the joint rates) until commands
@@ -300,6 +301,9 @@ class PlantNode(Node):
     def _realtime_tick(self) -> None:
         if self.done is not None:
             return
+        # A command that arrived before this tick counts for it, even when the executor
+        # handles the timer first (it does when both are ready in one wake-up).
+        self.endpoints.take_queued()
         if self._new_command is not None:
             self._held = self._new_command
             self._new_command = None
