@@ -91,6 +91,10 @@ def _parser() -> argparse.ArgumentParser:
                    default=int(env_domain) if env_domain.isdigit() else DEFAULT_DOMAIN_ID,
                    help='ROS_DOMAIN_ID of the graph (default: $ROS_DOMAIN_ID, else '
                         f'{DEFAULT_DOMAIN_ID})')
+    p.add_argument('--namespace', default='/', metavar='NS',
+                   help='ROS namespace of the whole graph, its clock included (every node '
+                        'started with -r __ns:=/NS -r /clock:=/NS/clock), so that several '
+                        'graphs share one domain (default: /)')
     p.add_argument('--discovery-range', choices=DISCOVERY_RANGES, default='LOCALHOST',
                    help='ROS_AUTOMATIC_DISCOVERY_RANGE of the graph (default: LOCALHOST)')
     rec = p.add_mutually_exclusive_group()

@@ -8,9 +8,11 @@ contract topics, the offline MCAP writer and reader, report's needed topics, the
 signal list and the message layer's ``TOPICS`` / ``CONTROLLER_SIGNALS``.
 
 Topic names are written relative (``'joint_states'``); only ``/clock`` and ``/diagnostics``,
-whose names ROS fixes, are absolute. `ros_name` gives the name the nodes use today (the
-absolute ``'/joint_states'``); putting the graph in a namespace is the one line of
-`ros_name`.
+whose names ROS fixes, are absolute. `ros_name` gives the name the nodes use: the relative
+name, which the node's namespace resolves (``bringup --namespace robot1`` starts every node
+with ``-r __ns:=/robot1 -r /clock:=/robot1/clock``, so the whole graph, its clock included,
+moves). `resolve` gives the fully-qualified name in a namespace, the name a log holds
+(``'/joint_states'`` in the root namespace, ``'/robot1/joint_states'`` in ``robot1``).
 
 Adding a node: one `NodeSpec` row in `NODES` and a `TopicSpec` row per topic it publishes
 (plus its module and its parameter schema; setup.py reads its console script from here).
@@ -24,6 +26,7 @@ from dataclasses import dataclass
 
 __all__ = [
     'CONTROLLER_SIGNAL_SPECS',
+    'GLOBAL_TOPICS',
     'NODES',
     'QOS_CLASSES',
     'SIGNALS',
@@ -36,6 +39,8 @@ __all__ = [
     'controller_signals',
     'node',
     'node_names',
+    'normalize_namespace',
+    'resolve',
     'ros_name',
     'start_order',
     'tick_topics',
@@ -124,8 +129,13 @@ class TopicSpec:
 
     @property
     def ros_name(self) -> str:
-        """The name the nodes publish it under (`ros_name`)."""
+        """The name the nodes publish it under (`ros_name`: relative, or ROS's absolute)."""
         return ros_name(self.name)
+
+    @property
+    def full_name(self) -> str:
+        """Its fully-qualified name in the root namespace (`resolve`), as a log holds it."""
+        return resolve(self.name)
 
 
 @dataclass(frozen=True)
@@ -225,22 +235,55 @@ TOPIC_SPECS: tuple[TopicSpec, ...] = (
 )
 
 
+#: Absolute names the graph keeps in every namespace (ROS fixes them; the graph's clock is
+#: remapped into the namespace instead, see `resolve`).
+GLOBAL_TOPICS: tuple[str, ...] = ('/diagnostics', '/parameter_events', '/rosout')
+
+
 def ros_name(name: str) -> str:
-    """The ROS name of a graph topic as the nodes use it: absolute, in the root namespace.
+    """The ROS name of a graph topic as the nodes use it: relative (resolved in the node's
+    namespace), absolute only where ROS fixes it (``/clock``, ``/diagnostics``)."""
+    return name if name.startswith('/') else name.lstrip('~')
 
-    The one place to change when the graph moves into a namespace (the nodes then use the
-    relative names and the node's namespace resolves them).
+
+def normalize_namespace(namespace: str | None) -> str:
+    """``'robot1'``, ``'/robot1/'`` ... -> ``'/robot1'``; empty or None -> ``'/'``.
+
+    Raises
+    ------
+    ValueError
+        If a token of the namespace is not a valid ROS name token (letters, digits and
+        underscores, not starting with a digit).
     """
-    return name if name.startswith('/') else '/' + name
+    tokens = [t for t in (namespace or '').split('/') if t]
+    for t in tokens:
+        if not (t.replace('_', 'a').isalnum() and t.isascii() and not t[0].isdigit()):
+            raise ValueError(
+                f'namespace {namespace!r}: {t!r} is not a valid ROS name token (use letters, '
+                'digits and underscores, not starting with a digit).')
+    return '/' + '/'.join(tokens)
 
 
-#: Every topic by its relative and its ROS name.
+def resolve(name: str, namespace: str | None = '/') -> str:
+    """The fully-qualified name of a graph topic in ``namespace`` (the name a log holds).
+
+    Relative names and the graph's ``/clock`` (remapped into the namespace by the launcher)
+    are prefixed with the namespace; `GLOBAL_TOPICS` stay as they are.
+    """
+    ns = normalize_namespace(namespace)
+    if name in GLOBAL_TOPICS or (name.startswith('/') and name != '/clock'):
+        return name
+    base = name.lstrip('/')
+    return f'/{base}' if ns == '/' else f'{ns}/{base}'
+
+
+#: Every topic by its relative, its ROS and its fully-qualified (root namespace) name.
 _BY_NAME: dict[str, TopicSpec] = {
-    **{t.name: t for t in TOPIC_SPECS}, **{ros_name(t.name): t for t in TOPIC_SPECS}}
+    **{t.name: t for t in TOPIC_SPECS}, **{resolve(t.name): t for t in TOPIC_SPECS}}
 
 
 def topic(name: str) -> TopicSpec:
-    """The `TopicSpec` of a topic, given relative or as `ros_name` gives it.
+    """The `TopicSpec` of a topic, given relative, as `ros_name` or `resolve` gives it.
 
     Raises
     ------
@@ -284,14 +327,15 @@ def tick_topics() -> tuple[TopicSpec, ...]:
     return tuple(t for t in TOPIC_SPECS if t.per_tick)
 
 
-def topic_types() -> dict[str, str]:
-    """{ROS name: message type} of every topic."""
-    return {t.ros_name: t.type_name for t in TOPIC_SPECS}
+def topic_types(namespace: str | None = '/') -> dict[str, str]:
+    """{fully-qualified name in ``namespace`` (`resolve`): message type} of every topic."""
+    return {resolve(t.name, namespace): t.type_name for t in TOPIC_SPECS}
 
 
 def controller_signals() -> dict[str, str]:
-    """{ROS name of the topic: field of ``ControllerOutput``} of the controller signals."""
-    return {ros_name(s.topic): s.field for s in CONTROLLER_SIGNAL_SPECS}
+    """{fully-qualified name of the topic: field of ``ControllerOutput``} of the controller
+    signals."""
+    return {resolve(s.topic): s.field for s in CONTROLLER_SIGNAL_SPECS}
 
 
 def carrier(signal: str) -> TopicSpec:

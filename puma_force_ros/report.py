@@ -35,7 +35,7 @@ from puma_force_ros.strict_json import dumps
 __all__ = ['load_run', 'main', 'report_metrics']
 
 #: Signals `compute_metrics` needs, and the topics they come from (carried or derived).
-_NEEDED = {name: graph.carrier(name).ros_name
+_NEEDED = {name: graph.carrier(name).full_name
            for name in ('f_e', 'f_d', 'x_d', 'x', 'v', 'normal')}
 
 

@@ -67,10 +67,23 @@ def test_unknown_names_are_refused() -> None:
         graph.carrier('nothing')
 
 
-def test_namespace_is_one_function() -> None:
-    """Today's names are absolute in the root namespace, and all come from `ros_name`."""
+def test_names_are_relative_and_resolve_in_a_namespace() -> None:
+    """The nodes use relative names (ROS's absolute ones kept); logs hold resolved names."""
+    for t in graph.TOPIC_SPECS:
+        assert t.ros_name == t.name  # relative, or the absolute /clock and /diagnostics
+        assert graph.topic(t.full_name) is t
+        in_ns = graph.resolve(t.name, 'robot1')
+        if t.name == '/diagnostics':
+            assert in_ns == '/diagnostics'  # shared by every namespace
+        else:  # every other topic, /clock included (remapped), moves with the namespace
+            assert in_ns == '/robot1' + t.full_name
     assert graph.topic_types()['/joint_states'] == 'sensor_msgs/msg/JointState'
-    assert all(name == graph.ros_name(graph.topic(name).name) for name in graph.topic_types())
+    assert graph.topic_types('/a/b/')['/a/b/clock'] == 'rosgraph_msgs/msg/Clock'
+    assert graph.normalize_namespace('') == graph.normalize_namespace('/') == '/'
+    assert graph.normalize_namespace('robot1/') == '/robot1'
+    for bad in ('1robot', 'ro-bot', 'a b', 'é'):
+        with pytest.raises(ValueError, match='not a valid ROS name token'):
+            graph.normalize_namespace(bad)
 
 
 def test_every_tick_topic_round_trips_through_the_codec() -> None:
@@ -82,7 +95,7 @@ def test_every_tick_topic_round_trips_through_the_codec() -> None:
               for t in graph.tick_topics() for name in t.signals}
     ns = 37 * 5_000_000  # tick 37 of T_e = 5 ms
     messages = tick_messages(ns, values, effort=rng.normal(size=3))
-    assert [topic for topic, _ in messages] == [t.ros_name for t in graph.tick_topics()]
+    assert [topic for topic, _ in messages] == [t.full_name for t in graph.tick_topics()]
     got: dict[str, np.ndarray] = {}
     for topic, msg in messages:
         got.update(decode.decode_signals(topic, msg))

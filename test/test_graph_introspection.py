@@ -50,7 +50,12 @@ def _spin_both(executor: Any, tool_executor: Any) -> Any:
 
 
 def test_tool_sees_nodes_topics_and_types(graph: Any, executor: Any) -> None:
-    from puma_force_ros.nodes.conversions import TOPICS
+    from puma_force_ros import graph as contract
+    from puma_force_ros.nodes.conversions import TOPICS as ALL_TOPICS
+
+    # The topics of the four nodes built here (the view node's are not published).
+    TOPICS = {t: ty for t, ty in ALL_TOPICS.items()  # noqa: N806
+              if contract.topic(t).publisher in (*NODES, '*')}
 
     nodes, tool, tool_executor = graph
     both = _spin_both(executor, tool_executor)

@@ -86,7 +86,7 @@ class Probe:
         self.node = rclpy.create_node('probe', context=context)
         self.messages: dict[str, list[Any]] = {}
         for spec in graph.tick_topics():  # every topic carrying one message per tick
-            topic = spec.ros_name
+            topic = spec.full_name  # the probe is in the root namespace
             self.messages[topic] = []
             self.node.create_subscription(
                 message_class(spec.type_name), topic, self.messages[topic].append, LOOP_QOS

@@ -97,7 +97,7 @@ def test_counts_equal_ticks_and_metadata(recorded: tuple[Path, dict, dict]) -> N
         assert file_counts[topic] == n, topic
         assert channels[topic]['topic_type_hash'].startswith('RIHS01_')
         assert 'reliability: reliable' in channels[topic]['offered_qos_profiles']
-    assert metadata['scenario'] == {'name': 'wall_step'}
+    assert metadata['scenario'] == {'name': 'wall_step', 'namespace': '/'}
     assert set(metadata['parameters']) >= {'plant', 'ft_sensor', 'trajectory', 'controller'}
     assert metadata['version']['puma_force_ros']
 

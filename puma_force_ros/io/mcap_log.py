@@ -113,6 +113,10 @@ class McapLogWriter:
     metadata : dict of str to dict of str to str, optional
         Metadata records to write at once (name -> key/value pairs), e.g. the scenario and the
         parameters of a run.
+    custom_data : dict of str to str, optional
+        The bag's ``custom_data`` (rosbag2's BagMetadata field, which rosbag2 tools keep when
+        they drop MCAP metadata records): written in the ``rosbag2`` record and in a bag
+        directory's ``metadata.yaml``.
     overwrite : bool
         Replace an existing file of the same name instead of refusing to.
 
@@ -137,6 +141,7 @@ class McapLogWriter:
         compression: str = 'zstd',
         chunk_size: int = 1024 * 1024,
         metadata: Mapping[str, Mapping[str, str]] | None = None,
+        custom_data: Mapping[str, str] | None = None,
         overwrite: bool = False,
     ) -> None:
         if compression not in _COMPRESSION:
@@ -147,6 +152,7 @@ class McapLogWriter:
             raise ValueError(f'chunk_size must be a positive integer; got {chunk_size!r}.')
         target = os.fspath(path)
         self._compression = compression
+        self._custom_data = {str(k): str(v) for k, v in (custom_data or {}).items()}
         self._bag_dir: str | None = None
         if target.endswith('.mcap'):
             file_path = target
@@ -368,7 +374,7 @@ class McapLogWriter:
                     'message_count': count,
                 }
             ],
-            'custom_data': {},
+            'custom_data': dict(self._custom_data),
             'ros_distro': os.environ.get('ROS_DISTRO', 'kilted'),
         }
 

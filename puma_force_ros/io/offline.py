@@ -6,9 +6,13 @@ topics of `puma_force_ros.graph`), the same stamps t_k = k T_e, messages built b
 encoders the nodes use (`puma_force_ros.messages.encode`) and serialized with
 ``rclpy.serialization.serialize_message``, and the same metadata records:
 
-- ``scenario``: ``{'name': <scenario name>}``;
+- ``scenario``: ``{'name': <scenario name>, 'namespace': <the graph's ROS namespace>}``;
 - ``parameters``: ``{<node>: <JSON object of that node's parameters>}`` for every node;
-- ``version``: ``{'puma_force_ros': <package version>}``.
+- ``version``: ``{'puma_force_ros': <package version>}``;
+
+and the same again in rosbag2's bag metadata (``custom_data`` of the ``rosbag2`` record and of
+a bag directory's ``metadata.yaml``, keys ``puma_force_ros.<record>``, each a JSON object),
+which rosbag2 tools keep when they convert a bag (`run_custom_data`, `log_records`).
 
 `read_run` turns such a log (offline or recorded) back into a `SimulationResult`: the
 scenario is rebuilt from the ``parameters`` record (``build_scenario``) and every signal of
@@ -33,6 +37,7 @@ import os
 from typing import Any
 
 import numpy as np
+import yaml
 
 from puma_force_ros import graph
 from puma_force_ros.core.model import Puma3Arm
@@ -47,13 +52,16 @@ from puma_force_ros.messages.common import message_class, tick_index, tick_ns
 from puma_force_ros.strict_json import json_safe
 
 __all__ = [
+    'CUSTOM_DATA_PREFIX',
     'METADATA_PARAMETERS',
     'METADATA_SCENARIO',
     'METADATA_VERSION',
     'PUBLISHER_DEPTH',
     'TICK_TOPICS',
+    'log_records',
     'message_class',
     'read_run',
+    'run_custom_data',
     'run_metadata',
     'write_simulation_mcap',
 ]
@@ -66,13 +74,13 @@ METADATA_VERSION = 'version'
 PUBLISHER_DEPTH = 1000
 
 #: Topics carrying one message per control tick, in the order of one lockstep tick.
-TICK_TOPICS: tuple[str, ...] = tuple(t.ros_name for t in graph.tick_topics())
+TICK_TOPICS: tuple[str, ...] = tuple(t.full_name for t in graph.tick_topics())
 
-_COMMAND = graph.topic('effort_controller/commands').ros_name
+_COMMAND = graph.topic('effort_controller/commands').full_name
 
 
 def run_metadata(
-    scenario_name: str, parameters: Mapping[str, Mapping[str, Any]]
+    scenario_name: str, parameters: Mapping[str, Mapping[str, Any]], namespace: str = '/'
 ) -> dict[str, dict[str, str]]:
     """The MCAP metadata records of a run (scenario, parameters, version).
 
@@ -82,6 +90,8 @@ def run_metadata(
         The scenario's name.
     parameters : mapping
         {node: {parameter: value}} of every node.
+    namespace : str
+        The graph's ROS namespace (its topics are recorded under it).
 
     Returns
     -------
@@ -89,13 +99,74 @@ def run_metadata(
         {record name: {key: string value}}, ready for ``McapLogWriter(metadata=...)``.
     """
     return {
-        METADATA_SCENARIO: {'name': str(scenario_name)},
+        METADATA_SCENARIO: {'name': str(scenario_name),
+                            'namespace': graph.normalize_namespace(namespace)},
         METADATA_PARAMETERS: {
             str(node): json.dumps(json_safe(dict(values)), sort_keys=True)
             for node, values in parameters.items()
         },
         METADATA_VERSION: {'puma_force_ros': library_version()},
     }
+
+
+#: Prefix of the run's keys in rosbag2's ``custom_data``.
+CUSTOM_DATA_PREFIX = 'puma_force_ros.'
+
+
+def run_custom_data(records: Mapping[str, Mapping[str, str]]) -> dict[str, str]:
+    """The run's metadata records as rosbag2 ``custom_data`` (a flat str -> str map).
+
+    ``{'scenario': {'name': 'wall_step'}, 'parameters': {'plant': '{...}'}}`` becomes
+    ``{'puma_force_ros.scenario': '{"name": "wall_step"}', 'puma_force_ros.parameters':
+    '{"plant": {...}}'}`` (each record one JSON object), which `log_records` reads back.
+    """
+    out: dict[str, str] = {}
+    for name, values in records.items():
+        if name == METADATA_PARAMETERS:
+            decoded = {node: json.loads(text) for node, text in values.items()}
+            out[CUSTOM_DATA_PREFIX + name] = json.dumps(decoded, sort_keys=True)
+        else:
+            out[CUSTOM_DATA_PREFIX + name] = json.dumps(dict(values), sort_keys=True)
+    return out
+
+
+def _custom_data(records: Mapping[str, Mapping[str, str]]) -> dict[str, str]:
+    """The bag's custom_data: of a bag directory (read by rosbags) or of the 'rosbag2'
+    record's serialized metadata."""
+    custom = dict(records.get('custom_data', {}))
+    text = records.get('rosbag2', {}).get('serialized_metadata')
+    if text:
+        try:
+            info = yaml.safe_load(text)
+        except yaml.YAMLError:
+            info = None
+        if isinstance(info, dict) and isinstance(info.get('custom_data'), dict):
+            custom = {**{str(k): str(v) for k, v in info['custom_data'].items()}, **custom}
+    return custom
+
+
+def log_records(reader: McapLogReader) -> dict[str, dict[str, str]]:
+    """The run's metadata records of a log: its MCAP metadata records, else (a log that
+    went through a rosbag2 tool which drops them) its bag's ``custom_data``."""
+    records = dict(reader.metadata())
+    custom = _custom_data(records)
+    for name in (METADATA_SCENARIO, METADATA_PARAMETERS, METADATA_VERSION):
+        text = custom.get(CUSTOM_DATA_PREFIX + name)
+        if name in records or text is None:
+            continue
+        try:
+            values = json.loads(text)
+        except ValueError as exc:
+            raise LogFileError(
+                f'Log {reader.path}: custom_data {CUSTOM_DATA_PREFIX + name!r} is not valid '
+                f'JSON ({exc}).') from exc
+        if not isinstance(values, dict):
+            raise LogFileError(
+                f'Log {reader.path}: custom_data {CUSTOM_DATA_PREFIX + name!r} is not a JSON '
+                'object.')
+        records[name] = {str(k): v if isinstance(v, str) else json.dumps(v, sort_keys=True)
+                         for k, v in values.items()}
+    return records
 
 
 def _parameters_for(scenario: Scenario) -> dict[str, dict[str, Any]]:
@@ -176,9 +247,10 @@ def write_simulation_mcap(
     qos = qos_yaml({'depth': PUBLISHER_DEPTH})
     types = graph.topic_types()
     carried = [name for spec in graph.tick_topics() for name in spec.signals]
+    records = run_metadata(scenario.name, params)
     with McapLogWriter(
-        path, compression=compression, chunk_size=chunk_size,
-        metadata=run_metadata(scenario.name, params), overwrite=overwrite,
+        path, compression=compression, chunk_size=chunk_size, metadata=records,
+        custom_data=run_custom_data(records), overwrite=overwrite,
     ) as log:
         for topic in TICK_TOPICS:
             log.add_topic(topic, types[topic], qos)
@@ -197,8 +269,8 @@ def write_simulation_mcap(
         return log.path
 
 
-def _log_parameters(reader: McapLogReader) -> dict[str, dict[str, Any]]:
-    records = reader.metadata()
+def _log_parameters(reader: McapLogReader,
+                    records: Mapping[str, Mapping[str, str]]) -> dict[str, dict[str, Any]]:
     record = records.get(METADATA_PARAMETERS)
     if not record:
         raise LogFileError(
@@ -259,26 +331,34 @@ def read_run(path: str | os.PathLike[str]) -> SimulationResult:
         If the file is truncated.
     """
     with McapLogReader(path) as reader:
-        params = _log_parameters(reader)
+        records = log_records(reader)
+        params = _log_parameters(reader, records)
         scenario = build_scenario(params)
         te = scenario.control_period_s
-        present = [t for t in TICK_TOPICS if t in reader.topics()]
+        # A recording of a namespaced graph holds /<ns>/joint_states ...: its names -> ours.
+        namespace = records.get(METADATA_SCENARIO, {}).get('namespace', '/')
+        try:
+            names = {graph.resolve(t, namespace): t for t in TICK_TOPICS}
+        except ValueError as exc:
+            raise LogFileError(f'Log {reader.path}: {exc}') from exc
+        present = [t for t in names if t in reader.topics()]
         decoders = {t: _decoder(reader.topics()[t]) for t in present}
-        by_tick: dict[str, dict[int, Any]] = {t: {} for t in present}
+        by_tick: dict[str, dict[int, Any]] = {names[t]: {} for t in present}
         commands: list[dict[str, np.ndarray]] = []
         for raw in reader.messages(present):
             msg = decoders[raw.topic](raw.data)
+            topic = names[raw.topic]
             try:
-                if raw.topic == _COMMAND:
+                if topic == _COMMAND:
                     # No stamp: the k-th command answers tick k (lockstep order).
-                    commands.append(decode.decode_signals(raw.topic, msg))
+                    commands.append(decode.decode_signals(topic, msg))
                     continue
-                if raw.topic == '/clock':
+                if topic == '/clock':
                     k = tick_index(decode.clock_ns(msg), te)
-                    by_tick[raw.topic][k] = {}
+                    by_tick[topic][k] = {}
                     continue
                 k = tick_index(decode.stamp_ns(msg), te)
-                by_tick[raw.topic][k] = decode.decode_signals(raw.topic, msg)
+                by_tick[topic][k] = decode.decode_signals(topic, msg)
             except MessageRejectedError as exc:
                 raise LogFileError(
                     f'Log {reader.path}: a {raw.topic} message is not valid ({exc}).'

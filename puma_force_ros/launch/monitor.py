@@ -43,6 +43,9 @@ class RunMonitor:
         The graph's ROS domain id.
     signals : bool
         Subscribe to the signals, /clock and /diagnostics too (else only the plant's status).
+    namespace : str
+        The graph's namespace: the monitor joins it with the nodes' remapping of /clock, and
+        keeps only the /diagnostics statuses of its nodes.
 
     Attributes
     ----------
@@ -60,7 +63,8 @@ class RunMonitor:
     #: Signal topics published by other nodes than the plant.
     NON_PLANT_TOPICS = tuple(t for t in SIGNAL_TOPICS if graph.topic(t).publisher != 'plant')
 
-    def __init__(self, scenario: Scenario, domain_id: int, signals: bool = True) -> None:
+    def __init__(self, scenario: Scenario, domain_id: int, signals: bool = True,
+                 namespace: str = '/') -> None:
         import rclpy
         from rclpy.context import Context
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -72,8 +76,13 @@ class RunMonitor:
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id,
                    signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node('bringup_monitor', context=self.context,
-                                      start_parameter_services=False)
+        namespace = graph.normalize_namespace(namespace)
+        # The status names of this graph's nodes ('robot1/plant: health' in robot1).
+        self._status_prefix = '' if namespace == '/' else namespace.strip('/') + '/'
+        self.node = rclpy.create_node(
+            'bringup_monitor', context=self.context, namespace=namespace,
+            cli_args=['--ros-args', '-r', f'/clock:={graph.resolve("/clock", namespace)}'],
+            use_global_arguments=False, start_parameter_services=False)
         n = max(self.n_ticks, 1)
         self.data = {name: np.full((n, 3), np.nan) for name in self.SIGNAL_TOPICS.values()}
         self.seen = np.zeros((n, len(self.SIGNAL_TOPICS)), dtype=bool)
@@ -112,7 +121,7 @@ class RunMonitor:
         # /clock and /joint_states reliable as well: the plant counts reliable subscribers of
         # its three topics before tick 0 (its wait_for_subscribers), so the monitor sees tick 0.
         self._clock_sub = self.node.create_subscription(Clock, '/clock', noop, deep)
-        self._joint_sub = self.node.create_subscription(JointState, '/joint_states', noop,
+        self._joint_sub = self.node.create_subscription(JointState, 'joint_states', noop,
                                                         deep, raw=True)
         self._diag_sub = self.node.create_subscription(DiagnosticArray, '/diagnostics', noop,
                                                        QoSProfile(depth=100))
@@ -162,7 +171,12 @@ class RunMonitor:
         while (msg := self._take(self._diag_sub)) is not None:
             count += 1
             for status in msg.status:
-                self.diagnostics[status.name] = {kv.key: kv.value for kv in status.values}
+                node_name = status.name.split(':', 1)[0]
+                if (not node_name.startswith(self._status_prefix)
+                        or '/' in node_name[len(self._status_prefix):]):
+                    continue  # a node of another namespace
+                self.diagnostics[status.name[len(self._status_prefix):]] = {
+                    kv.key: kv.value for kv in status.values}
         while (msg := self._take(self._status_sub)) is not None:
             count += 1
             try:

@@ -64,6 +64,8 @@ class RunPlan:
         The recording (None with ``--no-record``).
     overrides_path : Path
         The generated overrides file.
+    namespace : str
+        The graph's ROS namespace ('/' or '/robot1').
     metadata : dict
         What the summary states about the run.
     scenario : Scenario
@@ -79,6 +81,7 @@ class RunPlan:
     mode: str
     mcap_path: Path | None
     overrides_path: Path
+    namespace: str
     metadata: dict[str, Any]
     scenario: Scenario
     _tmp: tempfile.TemporaryDirectory[str] | None
@@ -171,6 +174,10 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
         If the scenario, a parameter or an option is not valid, or a file cannot be written.
     """
     a = args
+    try:
+        namespace = graph.normalize_namespace(getattr(a, 'namespace', '/'))
+    except ValueError as exc:
+        raise ConfigurationError(f'--namespace: {exc}') from exc
     files = [Path(f).resolve() for f in scenario_files(a.scenario)]
     base = load_parameter_files(files)
     left_out = {'recorder'} if a.no_record else set()
@@ -242,6 +249,7 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
         'parameter_files': [str(f) for f in files],
         'overrides_file': '',
         'domain_id': a.domain_id,
+        'namespace': namespace,
     }
     # The recorder's contract (nodes/recorder_node.py): {node: {parameter: value}} of
     # every node, written as the log's 'parameters' record so the run can be rebuilt.
@@ -259,4 +267,5 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
     from puma_force_ros.core.scenario import build_scenario
 
     return RunPlan(files, nodes, restartable, parameters, scenario_name, kind, mode,
-                   mcap_path, overrides_path, metadata, build_scenario(parameters), _tmp)
+                   mcap_path, overrides_path, namespace, metadata, build_scenario(parameters),
+                   _tmp)

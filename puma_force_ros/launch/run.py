@@ -86,6 +86,10 @@ class Launcher:
         module = self.args.node_module.format(
             node=node, module=graph.node(node).module).split()
         argv = [sys.executable, '-m', *module, '--ros-args']
+        if self.namespace != '/':
+            # The whole graph, its clock included, in the namespace (graph.resolve).
+            argv += ['-r', f'__ns:={self.namespace}',
+                     '-r', f'/clock:={graph.resolve("/clock", self.namespace)}']
         for f in (*self.files, self.overrides_path):
             argv += ['--params-file', str(f)]
         return argv
@@ -159,9 +163,11 @@ class Launcher:
                 os.environ['ROS_DOMAIN_ID'] = str(a.domain_id)
                 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = a.discovery_range
                 if not a.no_monitor:
-                    self.monitor = RunMonitor(self.scenario, a.domain_id)
+                    self.monitor = RunMonitor(self.scenario, a.domain_id,
+                                              namespace=self.namespace)
                 self.observer = self.monitor or RunMonitor(self.scenario, a.domain_id,
-                                                           signals=False)
+                                                           signals=False,
+                                                           namespace=self.namespace)
                 env = self._env()
                 for name in self.nodes:
                     self.children[name] = Child(name, self._argv(name), env, self.sink,

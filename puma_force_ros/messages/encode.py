@@ -240,7 +240,7 @@ def tick_messages(ns: int, values: Mapping[str, Any],
     out: list[tuple[str, Any]] = []
     reference: tuple[MultiDOFJointTrajectory, WrenchStamped] | None = None
     for spec in graph.tick_topics():
-        name = spec.ros_name
+        name = spec.full_name
         if name == '/clock':
             msg: Any = clock_msg(ns)
         elif spec.type_name == 'sensor_msgs/msg/JointState':

@@ -106,10 +106,10 @@ def _from_assembly(name: str, doc: str) -> property:
 
 #: The inputs of a tick by name; /joint_states paces the run (see the module docstring).
 INPUTS = {
-    'joint_states': _Input('/joint_states', JointState, _joint_positions_rates),
-    'force': _Input('/ft_sensor/wrench', WrenchStamped, wrench_force),
-    'trajectory': _Input('/reference/trajectory', MultiDOFJointTrajectory, _kept),
-    'reference_wrench': _Input('/reference/wrench', WrenchStamped, _kept),
+    'joint_states': _Input('joint_states', JointState, _joint_positions_rates),
+    'force': _Input('ft_sensor/wrench', WrenchStamped, wrench_force),
+    'trajectory': _Input('reference/trajectory', MultiDOFJointTrajectory, _kept),
+    'reference_wrench': _Input('reference/wrench', WrenchStamped, _kept),
 }
 
 
@@ -135,7 +135,7 @@ class ControllerNode(Node):
         self.resets = 0
         self.endpoints = LoopEndpoints(self)
         self.command_publisher = self.endpoints.publisher(
-            Float64MultiArray, '/effort_controller/commands'
+            Float64MultiArray, 'effort_controller/commands'
         )
         self.signal_publishers = {
             topic: self.endpoints.publisher(Vector3Stamped, topic)
@@ -218,7 +218,7 @@ class ControllerNode(Node):
         try:
             reference = reference_sample(trajectory, inputs['reference_wrench'], self._period_s)
         except MessageRejectedError as exc:
-            self.rejections('/reference/trajectory', exc)
+            self.rejections('reference/trajectory', exc)
             return
         if self.stale:
             # the acceleration estimate would difference across the missing ticks

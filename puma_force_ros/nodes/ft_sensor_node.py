@@ -63,13 +63,13 @@ class FtSensorNode(Node):
         self.params.on_change(self._on_parameters_changed)
         self._period_s = self.params.values['control_period_s']
         self.sensor = FtSensorModel(build_sensor_config(self.params.values))
-        self.guard = StampGuard(self._period_s, FUTURE_HORIZON_NS, '/contact/wrench')
+        self.guard = StampGuard(self._period_s, FUTURE_HORIZON_NS, 'contact/wrench')
         self.rejections = Rejections(self)
         self.received = 0
         self.published = 0
         self.model_restarts = 0
         self.endpoints = LoopEndpoints(self)
-        self.publisher = self.endpoints.publisher(WrenchStamped, '/ft_sensor/wrench')
+        self.publisher = self.endpoints.publisher(WrenchStamped, 'ft_sensor/wrench')
         self.subscription = None
         self._message: WrenchStamped | None = None  # refilled every tick
         self._gate = steady_timer(self, 0.02, self._open_when_matched)
@@ -80,7 +80,7 @@ class FtSensorNode(Node):
             return
         self._gate.cancel()
         (self.subscription,) = self.endpoints.inputs(
-            [(WrenchStamped, '/contact/wrench', self.on_contact_wrench)]
+            [(WrenchStamped, 'contact/wrench', self.on_contact_wrench)]
         )
 
     def on_contact_wrench(self, msg: WrenchStamped) -> None:
@@ -91,7 +91,7 @@ class FtSensorNode(Node):
             self.guard.check(ns, self.get_clock().now().nanoseconds)
             force = wrench_force(msg)
         except MessageRejectedError as exc:
-            self.rejections('/contact/wrench', exc)
+            self.rejections('contact/wrench', exc)
             return
         self.guard.accept(ns)
         self._message = wrench_msg(ns, self.sensor.measure(force), out=self._message)

@@ -141,13 +141,13 @@ class PlantNode(Node):
 
         self.endpoints = LoopEndpoints(self)
         self.clock_publisher = self.endpoints.publisher(Clock, '/clock')
-        self.joint_publisher = self.endpoints.publisher(JointState, '/joint_states')
-        self.contact_publisher = self.endpoints.publisher(WrenchStamped, '/contact/wrench')
+        self.joint_publisher = self.endpoints.publisher(JointState, 'joint_states')
+        self.contact_publisher = self.endpoints.publisher(WrenchStamped, 'contact/wrench')
         self.status_publisher = self.endpoints.publisher(
             DiagnosticStatus, graph.topic('plant/status').ros_name)
         self._matched_at: float | None = None
         (self.command_subscription,) = self.endpoints.inputs(
-            [(Float64MultiArray, '/effort_controller/commands', self.on_command)]
+            [(Float64MultiArray, 'effort_controller/commands', self.on_command)]
         )
         # refilled and published every tick (publishing serializes them at once)
         self._messages = (WrenchStamped(), Clock(), JointState())
@@ -174,12 +174,10 @@ class PlantNode(Node):
         extra = self._extra_subscribers
         if self.command_subscription.get_publisher_count() < 1:
             return False
-        for publisher, topic in (
-            (self.joint_publisher, '/joint_states'),
-            (self.contact_publisher, '/contact/wrench'),
-        ):
+        for publisher in (self.joint_publisher, self.contact_publisher):
             matched = publisher.get_subscription_count()
-            if matched < 1 + extra or matched < self.count_subscribers(topic):
+            # topic_name: resolved in the node's namespace, remappings applied
+            if matched < 1 + extra or matched < self.count_subscribers(publisher.topic_name):
                 return False
         # The status topic's subscribers (the launcher) matched, so that the 'complete'
         # status reaches them before this process exits.
@@ -188,7 +186,7 @@ class PlantNode(Node):
         if matched < self._status_subscribers or matched < self.count_subscribers(
                 status.topic_name):
             return False
-        infos = self.get_subscriptions_info_by_topic('/clock')
+        infos = self.get_subscriptions_info_by_topic(self.clock_publisher.topic_name)
         reliable = [i for i in infos if i.qos_profile.reliability == ReliabilityPolicy.RELIABLE]
         matched = self.clock_publisher.get_subscription_count()
         return len(reliable) >= 1 + extra and matched >= len(infos)
@@ -276,7 +274,7 @@ class PlantNode(Node):
         try:
             tau = command_array(msg)
         except MessageRejectedError as exc:
-            self.rejections('/effort_controller/commands', exc)
+            self.rejections('effort_controller/commands', exc)
             return
         if not self.started or self.done is not None:
             self.unexpected_commands += 1
@@ -328,7 +326,7 @@ class PlantNode(Node):
         self._waiting_since = time.monotonic()  # report again after another timeout
         publishers = [
             f'{i.node_namespace.rstrip("/")}/{i.node_name}'
-            for i in self.get_publishers_info_by_topic('/effort_controller/commands')
+            for i in self.get_publishers_info_by_topic(self.command_subscription.topic_name)
         ]
         who = f'the controller ({", ".join(publishers)})' if publishers else (
             'the controller (no node publishes /effort_controller/commands)')

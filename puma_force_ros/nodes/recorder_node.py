@@ -62,10 +62,16 @@ from rclpy.qos import (
     ReliabilityPolicy,
 )
 
+from puma_force_ros import graph
 from puma_force_ros.errors import ConfigurationError, MessageDefinitionError, PumaForceError
 from puma_force_ros.io.mcap_log import McapLogWriter
 from puma_force_ros.io.msgdefs import message_definition
-from puma_force_ros.io.offline import PUBLISHER_DEPTH, message_class, run_metadata
+from puma_force_ros.io.offline import (
+    PUBLISHER_DEPTH,
+    message_class,
+    run_custom_data,
+    run_metadata,
+)
 from puma_force_ros.io.qos import qos_yaml
 from puma_force_ros.io.view_log import JointStateTf
 from puma_force_ros.nodes.endpoints import take_queued
@@ -174,6 +180,10 @@ class RecorderNode(Node):
         self._topics: dict[str, _Topic] = {}
         super().__init__('recorder', **kwargs)
         self.params = NodeParameters(self, 'recorder', cross_check=_check_patterns)
+        namespace = self.get_namespace()
+        # In a namespace only the namespace's topics are recorded, under their
+        # fully-qualified names (as rosbag2 does); the log states the namespace.
+        self._prefix = '' if namespace == '/' else namespace.rstrip('/') + '/'
         values = self.params.values
         patterns = list(values['topics'])
         self._patterns = [re.compile(p) for p in patterns]
@@ -181,17 +191,20 @@ class RecorderNode(Node):
         scenario = values['scenario_name']
         path = values['output_path'] or self._default_path(scenario)
         parameters = self._run_parameters(values['run_metadata_json'])
+        records = run_metadata(scenario, parameters, namespace=namespace)
         directory = os.path.dirname(path)
         if directory and path.endswith('.mcap'):
             os.makedirs(directory, exist_ok=True)
         self._log = McapLogWriter(
             path,
             compression=values['compression'],
-            metadata=run_metadata(scenario, parameters),
+            metadata=records,
+            custom_data=run_custom_data(records),
         )
         self._skipped: set[str] = set()
         # /tf and /tf_static of the arm, from /joint_states (no TF is published live).
-        self._tf = JointStateTf(self._log) if self._wanted('/tf') else None
+        self._joint_states = self.resolve_topic_name('joint_states')
+        self._tf = JointStateTf(self._log) if self._matches('/tf') else None
         self._closed = False
         self._flush_timer = steady_timer(self, values['flush_period_s'], self._flush)
         self._discovery_timer = steady_timer(self, values['discovery_period_s'], self.discover)
@@ -229,6 +242,11 @@ class RecorderNode(Node):
     # ------------------------------------------------------------------ topics
 
     def _wanted(self, topic: str) -> bool:
+        if self._prefix and not topic.startswith(self._prefix):
+            return False  # another namespace's graph (or a global topic they share)
+        return self._matches(topic)
+
+    def _matches(self, topic: str) -> bool:
         if topic in INFRASTRUCTURE_TOPICS:
             return topic in self._exact
         return any(p.fullmatch(topic) for p in self._patterns)
@@ -239,11 +257,11 @@ class RecorderNode(Node):
         Started before the graph, the recorder is then matched by the time the plant
         publishes tick 0, instead of a discovery period later.
         """
-        from puma_force_ros.nodes.conversions import TOPICS
-
-        for topic, type_name in TOPICS.items():
+        for spec in graph.TOPIC_SPECS:
+            # resolved in this node's namespace, remappings (of /clock) applied
+            topic = self.resolve_topic_name(spec.ros_name)
             if self._wanted(topic):
-                self._subscribe(topic, type_name)
+                self._subscribe(topic, spec.type_name)
 
     def discover(self) -> None:
         """Subscribe to every matching topic not yet recorded."""
@@ -295,7 +313,7 @@ class RecorderNode(Node):
         stamp = entry.stamp(data) if entry.stamp is not None else None
         self._log.write(entry.name, data, received, received if stamp is None else stamp)
         entry.count += 1
-        if self._tf is not None and entry.name == '/joint_states':
+        if self._tf is not None and entry.name == self._joint_states:
             self._tf(data, received)
 
     def _drain(self, entry: _Topic, limit: int | None) -> int:

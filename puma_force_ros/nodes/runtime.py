@@ -79,7 +79,8 @@ class Health:
     node : Node
         The node.
     name : str
-        The status is named '<name>: health'.
+        The status is named '<name>: health', '<namespace>/<name>: health' in a namespace
+        (/diagnostics is shared by every namespace).
     values : callable
         Returns {key: value} of the counters at publication time.
     level : callable or None
@@ -97,7 +98,8 @@ class Health:
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
         self._node = node
-        self._name = name
+        namespace = node.get_namespace().strip('/')
+        self._name = f'{namespace}/{name}' if namespace else name
         self._values = values
         self._level = level or (lambda: (DiagnosticStatus.OK, 'ok'))
         self.publisher = node.create_publisher(

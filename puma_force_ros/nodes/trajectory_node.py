@@ -67,9 +67,9 @@ class TrajectoryNode(Node):
         self.published = 0
         self.endpoints = LoopEndpoints(self)
         self.trajectory_publisher = self.endpoints.publisher(
-            MultiDOFJointTrajectory, '/reference/trajectory'
+            MultiDOFJointTrajectory, 'reference/trajectory'
         )
-        self.wrench_publisher = self.endpoints.publisher(WrenchStamped, '/reference/wrench')
+        self.wrench_publisher = self.endpoints.publisher(WrenchStamped, 'reference/wrench')
         self.subscription = None
         # refilled every tick (publishing serializes them at once)
         self._messages: tuple[MultiDOFJointTrajectory, WrenchStamped] | None = None

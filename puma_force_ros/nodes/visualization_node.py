@@ -47,6 +47,7 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import MarkerArray
 
+from puma_force_ros import graph
 from puma_force_ros.core.scenario import build_surface
 from puma_force_ros.core.urdf import robot_description
 from puma_force_ros.core.visual import is_frame_tick
@@ -58,7 +59,6 @@ from puma_force_ros.io.view_log import (
 )
 from puma_force_ros.messages.markers import robot_description_msg
 from puma_force_ros.nodes.conversions import (
-    TOPICS,
     MessageRejectedError,
     joint_state_arrays,
     stamp_ns,
@@ -122,10 +122,10 @@ class VisualizationNode(Node):
         self._handlers: list[Callable[[bytes], None]] = []
         self.inputs = []
         for msg_type, topic, handler in (
-            (JointState, '/joint_states', self.on_joint_state),
-            (WrenchStamped, '/contact/wrench', self.on_contact_wrench),
-            (MultiDOFJointTrajectory, '/reference/trajectory', self.on_trajectory),
-            (WrenchStamped, '/reference/wrench', self.on_desired_wrench),
+            (JointState, 'joint_states', self.on_joint_state),
+            (WrenchStamped, 'contact/wrench', self.on_contact_wrench),
+            (MultiDOFJointTrajectory, 'reference/trajectory', self.on_trajectory),
+            (WrenchStamped, 'reference/wrench', self.on_desired_wrench),
         ):
             self._handlers.append(self._raw_callback(topic, handler))
             self.inputs.append(self.create_subscription(
@@ -136,10 +136,10 @@ class VisualizationNode(Node):
 
     def _raw_callback(self, topic: str, handler: Callable[[Any], None]
                       ) -> Callable[[bytes], None]:
-        msg_type = {'/joint_states': JointState, '/contact/wrench': WrenchStamped,
-                    '/reference/trajectory': MultiDOFJointTrajectory,
-                    '/reference/wrench': WrenchStamped}[topic]
-        read_stamp = stamp_reader(TOPICS[topic])
+        msg_type = {'joint_states': JointState, 'contact/wrench': WrenchStamped,
+                    'reference/trajectory': MultiDOFJointTrajectory,
+                    'reference/wrench': WrenchStamped}[topic]
+        read_stamp = stamp_reader(graph.topic(topic).type_name)
 
         def callback(data: bytes) -> None:
             ns = read_stamp(data) if read_stamp is not None else None
@@ -187,23 +187,23 @@ class VisualizationNode(Node):
 
     def on_joint_state(self, msg: JointState) -> None:
         """Keep q of a frame tick."""
-        k = self._frame_tick('/joint_states', msg)
+        k = self._frame_tick('joint_states', msg)
         if k is None:
             return
         try:
             q = joint_state_arrays(msg)[0]
         except MessageRejectedError as exc:
-            self.rejections('/joint_states', exc)
+            self.rejections('joint_states', exc)
             return
         self._store(k, 'q', q)
 
     def on_contact_wrench(self, msg: WrenchStamped) -> None:
         """Keep F_e of a frame tick."""
-        self._on_wrench('/contact/wrench', 'f_e', msg)
+        self._on_wrench('contact/wrench', 'f_e', msg)
 
     def on_desired_wrench(self, msg: WrenchStamped) -> None:
         """Keep F_d of a frame tick."""
-        self._on_wrench('/reference/wrench', 'f_d', msg)
+        self._on_wrench('reference/wrench', 'f_d', msg)
 
     def _on_wrench(self, topic: str, name: str, msg: WrenchStamped) -> None:
         k = self._frame_tick(topic, msg)
@@ -218,13 +218,13 @@ class VisualizationNode(Node):
 
     def on_trajectory(self, msg: MultiDOFJointTrajectory) -> None:
         """Keep X_d of a frame tick."""
-        k = self._frame_tick('/reference/trajectory', msg)
+        k = self._frame_tick('reference/trajectory', msg)
         if k is None or not msg.points or not msg.points[0].transforms:
             return
         p = msg.points[0].transforms[0].translation
         x_d = np.array([p.x, p.y, p.z])
         if not np.all(np.isfinite(x_d)):
-            self.rejections('/reference/trajectory',
+            self.rejections('reference/trajectory',
                             MessageRejectedError('non_finite', f'X_d = {x_d} is not finite.'))
             return
         self._store(k, 'x_d', x_d)
