@@ -37,7 +37,7 @@
     # Direction of free motion for the position-error metrics [1].
     metrics.free_axis: [0.0, 1.0, 0.0]
 
-plant:
+'/**/plant':
   ros__parameters:
     # Clock mode. One of ['lockstep', 'realtime'].
     mode: 'lockstep'
@@ -70,7 +70,7 @@ plant:
     # Lockstep: wall time to wait for a command before reporting the controller stalled [s]. Range [0.01, 3600].
     lockstep_timeout_s: 10.0
 
-ft_sensor:
+'/**/ft_sensor':
   ros__parameters:
     # Constant force bias [N].
     bias_n: [0.0, 0.0, 0.0]
@@ -83,7 +83,7 @@ ft_sensor:
     # Seed of the noise generator. Range [0, 2147483647].
     seed: 0
 
-trajectory:
+'/**/trajectory':
   ros__parameters:
     # Kind of path. One of ['hold', 'ellipse', 'surface_sweep'].
     path.type: 'hold'
@@ -118,7 +118,7 @@ trajectory:
     # Direction of F_d when fixed [1].
     force.fixed_direction: [1.0, 0.0, 0.0]
 
-controller:
+'/**/controller':
   ros__parameters:
     # Control law: classical (eq. 9) or neural (eq. 31). One of ['classical', 'neural'].
     kind: 'neural'
@@ -159,7 +159,7 @@ controller:
     # Ticks an input may be missing before the controller stops commanding (the plant then holds its last torque, then brakes). Range [1, 100000].
     stale_ticks: 20
 
-recorder:
+'/**/recorder':
   ros__parameters:
     # MCAP file to write (empty: runs/<timestamp>_<scenario>.mcap).
     output_path: ''
@@ -174,7 +174,7 @@ recorder:
     # JSON object {node: {parameter: value}} of every node of the run, stored in the log (the launcher fills it; without it a log cannot be turned back into a scenario).
     run_metadata_json: ''
 
-visualization:
+'/**/visualization':
   ros__parameters:
     # Marker frames per second of simulated time [Hz]. Range [0.1, 1000].
     rate_hz: 30.0

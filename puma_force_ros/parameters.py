@@ -6,8 +6,10 @@ offline simulator reads the same files through the same table, so one scenario f
 both.
 
 Files are ROS 2 parameter files keyed by node name (``node: ros__parameters: {...}``, keys
-shared by every node under ``/**``). ``config/defaults.yaml`` holds every default and is
-generated from the schema (`render_defaults`)::
+shared by every node under ``/**``), read as rcl reads them: a key applies to the nodes whose
+fully-qualified name it matches (``/**/controller``, a namespaced ``/robot1/controller`` or
+nested ``/robot1: controller:``, ``*`` and ``**`` wildcards), in file order.
+``config/defaults.yaml`` holds every default and is generated from the schema (`render_defaults`)::
 
     python -m puma_force_ros.parameters --write-defaults    # rewrite config/defaults.yaml
     python -m puma_force_ros.parameters --check-defaults    # exit 1 when it is out of date
@@ -23,6 +25,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Iterable, Mapping
 from pathlib import Path
+import re
 import sys
 from typing import Any
 
@@ -40,6 +43,8 @@ __all__ = [
     'flatten',
     'list_scenarios',
     'load_parameter_files',
+    'node_file_parameters',
+    'node_key',
     'node_specs',
     'render_defaults',
     'resolve_scenario_file',
@@ -100,7 +105,51 @@ def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
     return out
 
 
-def _read_parameter_file(path: Path) -> dict[str, dict[str, Any]]:
+def _node_key_pattern(key: str) -> re.Pattern[str]:
+    """The regular expression of a node key of a parameter file, as rcl matches it against
+    a node's fully-qualified name: a leading '/' implied, ``*`` one name token, ``**`` any
+    number of them (none included)."""
+    tokens = [t for t in key.split('/') if t]
+    regex = ''
+    for token in tokens:
+        if token == '**':
+            regex += '(/[^/]+)*'
+        else:
+            regex += '/' + '[^/]+'.join(re.escape(part) for part in token.split('*'))
+    return re.compile(regex or '/')
+
+
+def _entries(path: Path, data: Mapping[str, Any], prefix: str = ''
+             ) -> list[tuple[str, dict[str, Any]]]:
+    """[(node key, flattened parameters)] of a parameter file in file order; nested keys
+    (``/robot1: controller: ros__parameters:``) are joined with '/', as rcl does."""
+    out: list[tuple[str, dict[str, Any]]] = []
+    for node, section in data.items():
+        key = f'{prefix}/{str(node).strip("/")}' if prefix else str(node)
+        if isinstance(section, Mapping) and section and 'ros__parameters' not in section and \
+                all(isinstance(v, Mapping) for v in section.values()):
+            out += _entries(path, section, key)  # a namespace level
+            continue
+        name = key.rstrip('/').rsplit('/', 1)[-1]
+        if '*' not in name and name not in NODE_NAMES:
+            raise ConfigurationError(
+                f'parameter file {str(path)!r} names unknown node {node!r}; known nodes: '
+                f'{[SHARED, *NODE_NAMES]} (optionally under a namespace, or wildcards).'
+            )
+        if not isinstance(section, Mapping) or set(section) != {'ros__parameters'}:
+            raise ConfigurationError(
+                f'in {str(path)!r}, node {key!r} must hold exactly one key, ros__parameters.'
+            )
+        params = section['ros__parameters'] or {}
+        if not isinstance(params, Mapping):
+            raise ConfigurationError(
+                f'in {str(path)!r}, {key!r} ros__parameters must be a mapping.'
+            )
+        out.append((key, flatten(params)))
+    return out
+
+
+def _read_parameter_file(path: Path) -> list[tuple[str, dict[str, Any]]]:
     try:
         text = path.read_text()
     except OSError as exc:
@@ -116,43 +165,48 @@ def _read_parameter_file(path: Path) -> dict[str, dict[str, Any]]:
         raise ConfigurationError(
             f'parameter file {str(path)!r} must map node names to ros__parameters.'
         )
-    out: dict[str, dict[str, Any]] = {}
-    for node, section in data.items():
-        node_name = str(node).lstrip('/') if node != SHARED else SHARED
-        if node_name != SHARED and node_name not in SCHEMA:
-            raise ConfigurationError(
-                f'parameter file {str(path)!r} names unknown node {node!r}; known nodes: '
-                f'{[SHARED, *NODE_NAMES]}.'
-            )
-        if not isinstance(section, Mapping) or set(section) != {'ros__parameters'}:
-            raise ConfigurationError(
-                f'in {str(path)!r}, node {node!r} must hold exactly one key, ros__parameters.'
-            )
-        params = section['ros__parameters'] or {}
-        if not isinstance(params, Mapping):
-            raise ConfigurationError(
-                f'in {str(path)!r}, {node!r} ros__parameters must be a mapping.'
-            )
-        out.setdefault(node_name, {}).update(flatten(params))
+    return _entries(path, data)
+
+
+def _fully_qualified(node: str, namespace: str) -> str:
+    ns = '/' + '/'.join(t for t in namespace.split('/') if t)
+    return f'{ns.rstrip("/")}/{node}'
+
+
+def node_file_parameters(paths: Iterable[Path], namespace: str = '/'
+                         ) -> dict[str, dict[str, Any]]:
+    """{node: {parameter: value}} the files give each node of the graph in ``namespace``,
+    not yet validated: what rcl gives a node started with these ``--params-file``s.
+
+    Every entry whose key matches the node's fully-qualified name (``/**``, ``/**/plant``,
+    ``plant``, ``/robot1/plant``, ``/robot1/*``, nested ``/robot1: plant:`` ...) is applied in
+    order, files in order, entries in file order: later ones win.
+
+    Raises
+    ------
+    ConfigurationError
+        If a file is unreadable, not YAML, or names a node the graph does not have.
+    """
+    out: dict[str, dict[str, Any]] = {n: {} for n in NODE_NAMES}
+    for path in paths:
+        for key, params in _read_parameter_file(Path(path)):
+            pattern = _node_key_pattern(key)
+            for n in NODE_NAMES:
+                if pattern.fullmatch(_fully_qualified(n, namespace)):
+                    out[n].update(params)
     return out
 
 
-def load_parameter_files(paths: Iterable[Path]) -> dict[str, dict[str, Any]]:
-    """Merge parameter files (later ones win) into {node: {param: value}}, validated.
+def load_parameter_files(paths: Iterable[Path], namespace: str = '/'
+                         ) -> dict[str, dict[str, Any]]:
+    """Merge parameter files (later ones win, see `node_file_parameters`) into
+    {node: {param: value}}, validated.
 
     Every key must be a declared parameter of its node (shared keys of every node), with a
     value of the right type and range; the result holds every node's full parameter set.
     """
-    merged: dict[str, dict[str, Any]] = {SHARED: {}}
-    for path in paths:
-        for node, params in _read_parameter_file(Path(path)).items():
-            merged.setdefault(node, {}).update(params)
-    result: dict[str, dict[str, Any]] = {}
-    shared = merged.get(SHARED, {})
-    for node in NODE_NAMES:
-        values = {**shared, **merged.get(node, {})}
-        result[node] = validate_node_parameters(node, values)
-    return result
+    merged = node_file_parameters(paths, namespace)
+    return {node: validate_node_parameters(node, merged[node]) for node in NODE_NAMES}
 
 
 def validate_node_parameters(node: str, values: Mapping[str, Any]) -> dict[str, Any]:
@@ -219,8 +273,14 @@ def _limits(spec: ParameterSpec) -> str:
     return f' Range {spec.range_text}{each}.'
 
 
+def node_key(node: str) -> str:
+    """The key of a node's section in the shipped files: ``/**/<node>``, so that the files
+    apply to the graph in any namespace (``/**`` for the shared parameters)."""
+    return SHARED if node == SHARED else f'/**/{node}'
+
+
 def _section(node: str, specs: Iterable[ParameterSpec]) -> str:
-    key = f"'{node}'" if node == SHARED else node
+    key = f"'{node_key(node)}'"
     lines = [f'{key}:', '  ros__parameters:']
     for spec in specs:
         lines.append(f'    # {spec.description}{_limits(spec)}')

@@ -18,6 +18,7 @@ from puma_force_ros.parameters import (
     flatten,
     list_scenarios,
     load_parameter_files,
+    node_key,
     node_specs,
     scenario_parameters,
 )
@@ -34,14 +35,15 @@ def test_the_papers_six_scenarios_are_shipped():
 def test_defaults_file_equals_the_schema():
     data = yaml.safe_load((config_dir() / 'defaults.yaml').read_text())
     for node, specs in SCHEMA.items():
-        values = flatten(data[node]['ros__parameters'])
+        values = flatten(data[node_key(node)]['ros__parameters'])
         assert values == {s.name: s.default for s in specs}, node
 
 
 @pytest.mark.parametrize('path', SHIPPED, ids=lambda p: p.name)
 def test_every_key_of_every_shipped_file_is_a_declared_parameter(path: Path):
     data = yaml.safe_load(path.read_text())
-    for node, section in data.items():
+    for key, section in data.items():
+        node = key if key == SHARED else key.rsplit('/', 1)[-1]
         declared = {s.name for s in (SCHEMA[SHARED] if node == SHARED else node_specs(node))}
         keys = set(flatten(section['ros__parameters']))
         assert keys <= declared, (node, keys - declared)
@@ -53,7 +55,8 @@ def test_floats_are_written_as_floats_in_shipped_files():
     # a float parameter given as 1 instead of 1.0 is an integer for rcl and would be refused
     for path in SHIPPED:
         data = yaml.safe_load(path.read_text())
-        for node, section in data.items():
+        for key, section in data.items():
+            node = key if key == SHARED else key.rsplit('/', 1)[-1]
             specs = {s.name: s for s in (SCHEMA[SHARED] if node == SHARED
                                          else node_specs(node))}
             for key, value in flatten(section['ros__parameters']).items():

@@ -12,11 +12,11 @@
     environment.sine.z_es_m: 0.0  # [m]
     environment.stiffness_n_per_m: [1.0e+4]  # [N/m]
     environment.switch_times_s: [0.0]  # [s]
-plant:
+'/**/plant':
   ros__parameters:
     tool_mass_kg: 2.0  # [kg]
     initial_position_m: [0.17401923788646684, 0.3, 0.2]  # [m], A on the surface
-trajectory:
+'/**/trajectory':
   ros__parameters:
     path.type: 'surface_sweep'
     path.start_m: [0.175, 0.3, 0.2]  # [m]
@@ -24,6 +24,6 @@ trajectory:
     path.speed_m_per_s: 0.05  # [m/s]
     force.magnitude_n: 5.0  # [N]
     force.direction: 'surface_normal'
-controller:
+'/**/controller':
   ros__parameters:
     model.tool_mass_kg: 2.0  # [kg]

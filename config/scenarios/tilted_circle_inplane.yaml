@@ -11,11 +11,11 @@
     environment.plane.normal: [0.7071067811865476, 0.0, -0.7071067811865476]
     environment.stiffness_n_per_m: [1.0e+4]  # [N/m]
     environment.switch_times_s: [0.0]  # [s]
-plant:
+'/**/plant':
   ros__parameters:
     tool_mass_kg: 2.0  # [kg]
     initial_position_m: [0.5300660171779821, 0.3, 0.10606601717798213]  # [m], X_d(0), on the plane
-trajectory:
+'/**/trajectory':
   ros__parameters:
     path.type: 'ellipse'
     path.center_m: [0.424, 0.3, 0.0]  # [m]
@@ -24,6 +24,6 @@ trajectory:
     path.period_s: 8.0  # [s]
     force.magnitude_n: 5.0  # [N]
     force.direction: 'surface_normal'
-controller:
+'/**/controller':
   ros__parameters:
     model.tool_mass_kg: 2.0  # [kg]

@@ -11,17 +11,17 @@
     environment.plane.normal: [1.0, 0.0, 0.0]
     environment.stiffness_n_per_m: [1.0e+4]  # [N/m]
     environment.switch_times_s: [0.0]  # [s]
-plant:
+'/**/plant':
   ros__parameters:
     tool_mass_kg: 2.0  # [kg]
     initial_position_m: [0.45, 0.04, 0.45]  # [m], on the real surface
-trajectory:
+'/**/trajectory':
   ros__parameters:
     path.type: 'hold'
     path.point_m: [0.45, 0.04, 0.45]  # [m]
     path.step_times_s: [0.1]  # [s]
     path.step_offsets_m: [0.005, 0.0, 0.0]  # [m]
     force.magnitude_n: 0.0  # [N]
-controller:
+'/**/controller':
   ros__parameters:
     model.tool_mass_kg: 2.0  # [kg]
