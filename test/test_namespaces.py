@@ -72,19 +72,19 @@ def test_two_namespaced_graphs_share_a_domain_and_equal_their_solo_runs(
     ])
     for code, text in together:
         assert code == 0, text[-3000:]
-    solo = _run_all([
-        _command(ros_domain_id, tmp_path / f'solo_{kind}.mcap', kind, None)
-        for kind in jobs.values()
-    ])
+    # The solo runs in the root namespace, one after the other (they would collide).
+    solo = [_run_all([_command(ros_domain_id, tmp_path / f'solo_{kind}.mcap', kind, None)])[0]
+            for kind in jobs.values()]
     for code, text in solo:
         assert code == 0, text[-3000:]
     for ns, kind in jobs.items():
         with McapLogReader(tmp_path / f'{ns}.mcap') as log:
             topics = set(log.topics())
             records = log.metadata()
-        # Only its own namespace, under fully-qualified names, its clock included.
+        # Only its own namespace, under fully-qualified names, its clock included (and the
+        # TF the recorder derives from the joint states, on tf2's global topics).
         assert f'/{ns}/joint_states' in topics and f'/{ns}/clock' in topics
-        assert all(t.startswith(f'/{ns}/') for t in topics), topics
+        assert all(t.startswith(f'/{ns}/') for t in topics - {'/tf', '/tf_static'}), topics
         assert records['scenario']['namespace'] == f'/{ns}'
         got, want = _signals(tmp_path / f'{ns}.mcap'), _signals(tmp_path / f'solo_{kind}.mcap')
         assert set(got) == set(want)

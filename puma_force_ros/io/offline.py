@@ -338,7 +338,7 @@ def read_run(path: str | os.PathLike[str]) -> SimulationResult:
         # A recording of a namespaced graph holds /<ns>/joint_states ...: its names -> ours.
         namespace = records.get(METADATA_SCENARIO, {}).get('namespace', '/')
         try:
-            names = {graph.resolve(t, namespace): t for t in TICK_TOPICS}
+            names = {graph.resolve(t.name, namespace): t.full_name for t in graph.tick_topics()}
         except ValueError as exc:
             raise LogFileError(f'Log {reader.path}: {exc}') from exc
         present = [t for t in names if t in reader.topics()]

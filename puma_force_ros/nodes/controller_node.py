@@ -46,6 +46,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
+from puma_force_ros import graph
 from puma_force_ros.core.control import ForcePositionController, Gains
 from puma_force_ros.core.scenario import build_controller_config
 from puma_force_ros.core.tick_assembly import StaleTrip, TickAssembly
@@ -138,7 +139,7 @@ class ControllerNode(Node):
             Float64MultiArray, 'effort_controller/commands'
         )
         self.signal_publishers = {
-            topic: self.endpoints.publisher(Vector3Stamped, topic)
+            topic: self.endpoints.publisher(Vector3Stamped, graph.topic(topic).ros_name)
             for topic in CONTROLLER_SIGNALS
         }
         self.input_subscriptions: list[Any] = []

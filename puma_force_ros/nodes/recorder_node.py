@@ -4,8 +4,11 @@ Topics
 ------
 Subscribes (raw CDR bytes, never deserialized) to every topic whose name matches one of the
 ``topics`` regular expressions (``re.fullmatch``): at start-up to the matching topics of the
-graph's contract (``conversions.TOPICS``, so that it is ready before the graph ticks), and to
-any other matching topic discovered every ``discovery_period_s`` [s] of wall time. QoS:
+graph's contract (``graph.TOPIC_SPECS`` resolved in the node's namespace, so that it is ready
+before the graph ticks), and to any other matching topic discovered every
+``discovery_period_s`` [s] of wall time. In a namespace only topics under it are recorded
+(under their fully-qualified names, as rosbag2 does; the ``scenario`` record states the
+namespace); the derived ``/tf`` and ``/tf_static`` keep tf2's global names. QoS:
 reliable / keep-last 1000 (best effort when every publisher seen offers only that, transient
 local when every publisher seen offers that).
 ``/rosout`` and ``/parameter_events`` are recorded only when a pattern is exactly their name.
