@@ -2,7 +2,6 @@
 
 from glob import glob
 import os
-import runpy
 
 from setuptools import find_packages, setup
 
@@ -19,12 +18,11 @@ def _config_data_files() -> list[tuple[str, list[str]]]:
     return sorted(grouped.items())
 
 
-def _node_scripts() -> list[str]:
-    """One console script per node of the graph contract (puma_force_ros/graph.py, which
-    imports only the standard library, so it is read here without importing the package)."""
-    graph = runpy.run_path(os.path.join(os.path.dirname(os.path.abspath(__file__)),
-                                        package_name, 'graph.py'))
-    return [f'{n.name} = {n.module}:main' for n in graph['NODES']]
+def _scripts() -> list[str]:
+    """The script names: one wrapper per script in ros2_run/ (nodes and tools, see
+    puma_force_ros/cli.py, which test/test_install.py checks against)."""
+    return sorted(os.listdir(os.path.join(os.path.dirname(os.path.abspath(__file__)),
+                                          'ros2_run')))
 
 
 setup(
@@ -35,6 +33,9 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        # `ros2 run puma_force_ros <name>` (plant, controller, bringup ...): wrappers in
+        # lib/<package>, where ros2 run looks, under every install kind (pip or colcon).
+        ('lib/' + package_name, [f'ros2_run/{name}' for name in _scripts()]),
         *_config_data_files(),
     ],
     python_requires='>=3.10',
@@ -79,14 +80,9 @@ setup(
     description='Simulated PUMA 560 force control with a neural compensator on ROS 2.',
     license='Apache-2.0',
     entry_points={
+        # On PATH: puma-<name> (puma-simulate, puma-plant ...), never a generic name.
         'console_scripts': [
-            *_node_scripts(),
-            'urdf = puma_force_ros.core.urdf:main',
-            'bringup = puma_force_ros.bringup:main',
-            'simulate = puma_force_ros.simulate:main',
-            'replay = puma_force_ros.replay:main',
-            'report = puma_force_ros.report:main',
-            'sweep = puma_force_ros.sweep:main',
+            f"puma-{name.replace('_', '-')} = puma_force_ros.cli:{name}" for name in _scripts()
         ],
     },
 )

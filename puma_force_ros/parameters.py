@@ -23,7 +23,10 @@ This module is ROS-free: it never imports rclpy.
 from __future__ import annotations
 
 import argparse
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
+import contextlib
+import importlib.metadata
+import os
 from pathlib import Path
 import re
 import sys
@@ -53,23 +56,53 @@ __all__ = [
 ]
 
 
+_SHARE = Path('share') / 'puma_force_ros' / 'config'
+
+
+def _config_candidates() -> Iterator[Path]:
+    """Where config/ may be, most specific first (see `config_dir`)."""
+    package = Path(__file__).resolve().parent
+    yield package.parent / 'config'  # a checkout (also editable and colcon --symlink-install)
+    # The prefix this very package is installed in: <prefix>/lib/pythonX.Y/site-packages
+    # (wheel, pip --prefix, --user, colcon build) or <prefix>/Lib/site-packages.
+    for parent in package.parents:
+        yield parent / _SHARE
+    with contextlib.suppress(Exception):
+        dist = importlib.metadata.distribution('puma_force_ros')
+        for f in dist.files or ():
+            if f.as_posix().endswith('share/puma_force_ros/config/defaults.yaml'):
+                yield Path(dist.locate_file(f)).resolve().parent
+    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
+        if prefix and (Path(prefix) / 'share' / 'ament_index' / 'resource_index' / 'packages'
+                       / 'puma_force_ros').is_file():
+            yield Path(prefix) / _SHARE
+    yield Path(sys.prefix) / _SHARE
+
+
 def config_dir() -> Path:
-    """The folder holding defaults.yaml and scenarios/.
+    """The folder holding defaults.yaml and scenarios/, found from the package itself.
 
-    The source tree's config/ when run from a checkout, else the installed
-    ``share/puma_force_ros/config``.
+    In order: the source tree's config/ (a checkout, an editable install, colcon
+    --symlink-install); ``share/puma_force_ros/config`` under the prefix the package is
+    installed in (wheel, ``pip install --prefix P``, ``--user``, colcon build); the data
+    files the installed distribution records (``share/puma_force_ros/config/...`` in its
+    RECORD); the ament index of ``AMENT_PREFIX_PATH``; ``sys.prefix``.
+
+    Raises
+    ------
+    ConfigurationError
+        If none of them holds defaults.yaml and at least one scenario.
     """
-    here = Path(__file__).resolve().parent.parent / 'config'
-    if (here / 'defaults.yaml').is_file():
-        return here
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        return Path(get_package_share_directory('puma_force_ros')) / 'config'
-    except Exception:  # noqa: BLE001 - any failure means "not installed that way"
-        import sys
-
-        return Path(sys.prefix) / 'share' / 'puma_force_ros' / 'config'
+    tried: list[str] = []
+    for candidate in _config_candidates():
+        if (candidate / 'defaults.yaml').is_file() and any(
+                (candidate / 'scenarios').glob('*.yaml')):
+            return candidate
+        tried.append(str(candidate))
+    raise ConfigurationError(
+        'cannot find the config folder of puma_force_ros (defaults.yaml and scenarios/); '
+        f'looked in {list(dict.fromkeys(tried))}; reinstall the package with its data files.'
+    )
 
 
 def list_scenarios() -> list[str]:

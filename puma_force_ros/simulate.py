@@ -142,7 +142,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the process exit status."""
     args = _parser().parse_args(argv)
     if args.list:
-        for name in list_scenarios():
+        try:
+            names = list_scenarios()
+        except PumaForceError as exc:
+            print(f'error: {exc}', file=sys.stderr)
+            return 2
+        for name in names:
             print(name)
         return 0
     kinds = ['classical', 'neural'] if args.compare else [args.controller]
