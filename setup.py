@@ -50,12 +50,13 @@ setup(
         'matplotlib',
     ],
     extras_require={
-        # scipy and rosbags are imported by the tests only (an independent integrator and an
-        # independent MCAP reader); rosbags also lets replay read rosbag2 directories of other
-        # storage than MCAP.
+        # scipy and rosbags are imported by the tests (an independent integrator and an
+        # independent MCAP reader); rosbags is also the 'rosbag2' extra.
         'test': ['pytest', 'pytest-timeout', 'hypothesis', 'scipy', 'rosbags', 'pymcap-cli',
                  'ruff',
                  'urdf-parser-py', 'dask', 'distributed', 'pillow'],
+        # Reading rosbag2 directories (report, replay), needed for non-MCAP storage (sqlite3).
+        'rosbag2': ['rosbags'],
         # python -m puma_force_ros.sweep --scheduler ADDRESS (a Dask cluster)
         'sweep': ['dask', 'distributed'],
         # Optional: coloured node prefixes in the launcher's output (plain text without it).

@@ -176,3 +176,89 @@ def test_bad_file_gives_one_error_line(
     assert code == 2
     assert out == ''
     assert len(err) == 1 and err[0].startswith('error: ') and says in err[0], err
+
+
+# ----------------------------------------------------------- run metadata in rosbag2's place
+
+
+def _offline_log(path: Path) -> str:
+    from puma_force_ros.core.scenario import build_scenario
+    from puma_force_ros.core.simulator import simulate
+    from puma_force_ros.io.offline import write_simulation_mcap
+    from puma_force_ros.parameters import scenario_parameters
+
+    params = scenario_parameters('wall_step')
+    for values in params.values():
+        values['duration_s'] = 0.1
+    return write_simulation_mcap(simulate(build_scenario(params)), path, parameters=params)
+
+
+def test_custom_data_holds_the_run_and_report_reads_it_when_records_are_dropped(
+        tmp_path: Path) -> None:
+    """rosbag2 keeps its bag metadata (custom_data) but drops other MCAP metadata records:
+    a log rewritten without them is still reported, the same as the original."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+    import yaml
+
+    original = _offline_log(tmp_path / 'run.mcap')
+    stripped = tmp_path / 'stripped.mcap'
+    with open(original, 'rb') as src, open(stripped, 'wb') as dst:
+        reader = make_reader(src)
+        header = reader.get_header()
+        writer = Writer(dst)
+        writer.start(profile=header.profile, library='rewriter')
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if schema.id not in schemas:
+                schemas[schema.id] = writer.register_schema(schema.name, schema.encoding,
+                                                            schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, schemas[schema.id],
+                    dict(channel.metadata))
+            writer.add_message(channels[channel.id], message.log_time, message.data,
+                               message.publish_time)
+        kept = [m for m in reader.iter_metadata() if m.name == 'rosbag2']
+        assert len(kept) == 1
+        bag = yaml.safe_load(kept[0].metadata['serialized_metadata'])
+        assert set(bag['custom_data']) == {
+            'puma_force_ros.scenario', 'puma_force_ros.parameters', 'puma_force_ros.version'}
+        writer.add_metadata('rosbag2', dict(kept[0].metadata))
+        writer.finish()
+    from puma_force_ros.io.mcap_log import McapLogReader
+
+    with McapLogReader(stripped) as log:
+        assert set(log.metadata()) == {'rosbag2'}
+    assert _report_json(stripped)['peak_force_n'] == _report_json(original)['peak_force_n']
+
+
+def test_a_converted_sqlite_bag_is_reported_from_its_metadata_yaml(tmp_path: Path) -> None:
+    """A bag converted to sqlite3 storage keeps the run only in metadata.yaml's custom_data
+    (as rosbag2's converter does; rosbags' converter writes custom_data: null, so it is put
+    back here from the source bag, as rosbag2 would have kept it)."""
+    import yaml
+
+    pytest.importorskip('rosbags')
+    from rosbags.convert import convert
+
+    _offline_log(tmp_path / 'bag')
+    convert([tmp_path / 'bag'], tmp_path / 'sqlite', 'sqlite3', 8, None, 'none', None, None,
+            [], [], [], [])
+    meta = tmp_path / 'sqlite' / 'metadata.yaml'
+    info = yaml.safe_load(meta.read_text())
+    source = yaml.safe_load((tmp_path / 'bag' / 'metadata.yaml').read_text())
+    info['rosbag2_bagfile_information']['custom_data'] = (
+        source['rosbag2_bagfile_information']['custom_data'])
+    meta.write_text(yaml.safe_dump(info))
+    assert _report_json(tmp_path / 'sqlite')['ticks'] == _report_json(tmp_path / 'bag')['ticks']
+
+
+def _report_json(path: Path) -> dict:
+    import json
+
+    result = subprocess.run([sys.executable, '-m', 'puma_force_ros.report', str(path), '--json'],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    return json.loads(result.stdout)

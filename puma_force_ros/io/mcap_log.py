@@ -598,7 +598,8 @@ class _BagDirSource:
             self._bag.open()
         except ImportError as exc:
             raise LogFileError(
-                f'Reading the rosbag2 directory {path} needs the rosbags library ({exc}).'
+                f'Reading the rosbag2 directory {path} needs the rosbags library ({exc}): '
+                "pip install 'puma_force_ros[rosbag2]'."
             ) from exc
         except Exception as exc:  # noqa: BLE001 - rosbags raises several error types
             raise LogFileError(f'Bag directory {path} is unreadable: {exc}') from exc
@@ -638,9 +639,14 @@ class _BagDirSource:
         merged: dict[str, dict[str, str]] = {}
         for source in self._files:
             merged.update(source.metadata())
-        storage_metadata = getattr(self._bag.storage, 'metadata', None)
-        custom = getattr(storage_metadata, 'custom', None)
-        if custom:
+        # The bag's custom_data (rosbag2's BagMetadata), from its metadata.yaml.
+        try:
+            with open(os.path.join(self.path, 'metadata.yaml'), encoding='utf-8') as stream:
+                info = yaml.safe_load(stream)['rosbag2_bagfile_information']
+            custom = info.get('custom_data') or {}
+        except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError):
+            custom = {}
+        if isinstance(custom, dict) and custom:
             merged['custom_data'] = {str(k): str(v) for k, v in custom.items()}
         return merged
 
