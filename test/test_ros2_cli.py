@@ -35,6 +35,8 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(120)]
 #: Nodes of a run without the recorder and the view, the launcher's monitor included.
 NODES = {'/plant', '/ft_sensor', '/trajectory', '/controller', '/bringup_monitor'}
 PERIOD_S = 0.005  # wall_step's T_e
+#: ros2 param waits 1 s for the node by default: too short for discovery on a loaded machine.
+PARAM = ('--no-daemon', '--timeout', '10')
 
 
 def _ros2_argv() -> list[str]:
@@ -123,9 +125,10 @@ def _plant_health(g: Graph, timeout_s: float = 10.0) -> dict[str, str]:
 
 def _first_message(out: str) -> Any:
     """The first message of ``ros2 topic echo`` output (its loss notices left out)."""
-    lines = [line for line in out.split('---')[0].splitlines()
+    lines = [line for line in out.splitlines()
              if not line.startswith(('A message was lost', '\t'))]
-    return yaml.safe_load('\n'.join(lines))
+    chunks = [c for c in '\n'.join(lines).split('---') if c.strip()]
+    return yaml.safe_load(chunks[0]) if chunks else None
 
 
 def _loop_qos_is_transient_local() -> bool:
@@ -188,19 +191,19 @@ def test_topic_hz_in_realtime(live: Graph) -> None:
 
 
 def test_param_get_and_set_accepted_and_refused(live: Graph) -> None:
-    got = live.ros2('param', 'get', '--no-daemon', '/controller', 'gains.kp').stdout
+    got = live.ros2('param', 'get', *PARAM, '/controller', 'gains.kp').stdout
     assert 'Double value is: 1200.0' in got, got
-    ok = live.ros2('param', 'set', '--no-daemon', '/controller', 'gains.kv', '80.0')
+    ok = live.ros2('param', 'set', *PARAM, '/controller', 'gains.kv', '80.0')
     assert 'Set parameter successful' in ok.stdout, ok.stdout + ok.stderr
-    assert 'Double value is: 80.0' in live.ros2('param', 'get', '--no-daemon', '/controller',
+    assert 'Double value is: 80.0' in live.ros2('param', 'get', *PARAM, '/controller',
                                                 'gains.kv').stdout
     # violates the Routh condition of the loop: refused with the reason, value kept
-    bad = live.ros2('param', 'set', '--no-daemon', '/controller', 'gains.ki', '0.01')
+    bad = live.ros2('param', 'set', *PARAM, '/controller', 'gains.ki', '0.01')
     text = bad.stdout + bad.stderr
     assert 'Setting parameter failed' in text and 'Routh' in text, text
-    assert '0.01' not in live.ros2('param', 'get', '--no-daemon', '/controller',
+    assert '0.01' not in live.ros2('param', 'get', *PARAM, '/controller',
                                    'gains.ki').stdout
-    read_only = live.ros2('param', 'set', '--no-daemon', '/controller', 'kind', 'classical')
+    read_only = live.ros2('param', 'set', *PARAM, '/controller', 'kind', 'classical')
     text = read_only.stdout + read_only.stderr
     assert 'Setting parameter failed' in text, text
 
