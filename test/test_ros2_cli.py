@@ -146,19 +146,34 @@ DEEP_LOOP_QOS = pytest.mark.xfail(
            'refused, `ros2 topic echo` reports lost messages')
 
 
+def _until_complete(call: Any, complete: Any, timeout_s: float = 45.0) -> Any:
+    """Repeat a ros2 listing until it is complete (discovery takes a while under load)."""
+    deadline = time.monotonic() + timeout_s
+    got = call()
+    while not complete(got) and time.monotonic() < deadline:
+        got = call()
+    return got
+
+
 def test_node_list(live: Graph) -> None:
-    out = live.ros2('node', 'list', '--no-daemon', '--spin-time', '2').stdout.split()
+    out = _until_complete(
+        lambda: live.ros2('node', 'list', '--no-daemon', '--spin-time', '3').stdout.split(),
+        lambda names: NODES <= set(names))
     assert NODES <= set(out)
     assert '/recorder' not in out and '/visualization' not in out  # --no-record, --no-view
 
 
 def test_topic_list_with_types(live: Graph) -> None:
-    out = live.ros2('topic', 'list', '-t', '--no-daemon', '--spin-time', '2').stdout
-    listed = dict(re.findall(r'^(\S+) \[(\S+)\]$', out, flags=re.MULTILINE))
     launched = {'plant', 'ft_sensor', 'trajectory', 'controller', '*'}
-    for spec in graph.TOPIC_SPECS:
-        if spec.publisher in launched:
-            assert listed.get(spec.full_name) == spec.type_name, (spec.full_name, out)
+    want = {s.full_name: s.type_name for s in graph.TOPIC_SPECS if s.publisher in launched}
+
+    def listed() -> dict[str, str]:
+        out = live.ros2('topic', 'list', '-t', '--no-daemon', '--spin-time', '3').stdout
+        return dict(re.findall(r'^(\S+) \[(\S+)\]$', out, flags=re.MULTILINE))
+
+    got = _until_complete(listed, lambda topics: want.items() <= topics.items())
+    for name, type_name in want.items():
+        assert got.get(name) == type_name, (name, got)
 
 
 def test_topic_echo_once(live: Graph) -> None:
