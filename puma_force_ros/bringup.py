@@ -4,6 +4,7 @@
     python -m puma_force_ros.bringup --scenario wall_step --controller classical
     python -m puma_force_ros.bringup --mode realtime --param control_period_s=0.001
     python -m puma_force_ros.bringup --list
+    python -m puma_force_ros.bringup --namespace robot1   # the whole graph in /robot1
 
 Every node (plant, ft_sensor, trajectory, controller and, unless ``--no-record`` /
 ``--no-view``, recorder and visualization)
