@@ -12,13 +12,13 @@
     environment.sine.z_es_m: 0.0
     environment.stiffness_n_per_m: [10000.0]
     environment.switch_times_s: [0.0]
-'/**/plant':
+/**/plant:
   ros__parameters:
     tool_mass_kg: 10.0
     viscous_friction_n_m_s: [0.8, 0.8, 0.8]
     coulomb_friction_n_m: [0.5, 0.5, 0.5]
     initial_position_m: [0.17401923788646684, 0.3, 0.2]
-'/**/trajectory':
+/**/trajectory:
   ros__parameters:
     path.type: surface_sweep
     path.start_m: [0.175, 0.3, 0.2]
@@ -26,7 +26,7 @@
     path.speed_m_per_s: 0.05
     force.magnitude_n: 5.0
     force.direction: surface_normal
-'/**/controller':
+/**/controller:
   ros__parameters:
     model.tool_mass_kg: 2.0
     gains.md: 1.0

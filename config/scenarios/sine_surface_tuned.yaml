@@ -12,11 +12,11 @@
     environment.sine.z_es_m: 0.0
     environment.stiffness_n_per_m: [10000.0]
     environment.switch_times_s: [0.0]
-'/**/plant':
+/**/plant:
   ros__parameters:
     tool_mass_kg: 2.0
     initial_position_m: [0.17401923788646684, 0.3, 0.2]
-'/**/trajectory':
+/**/trajectory:
   ros__parameters:
     path.type: surface_sweep
     path.start_m: [0.175, 0.3, 0.2]
@@ -24,7 +24,7 @@
     path.speed_m_per_s: 0.05
     force.magnitude_n: 5.0
     force.direction: surface_normal
-'/**/controller':
+/**/controller:
   ros__parameters:
     model.tool_mass_kg: 2.0
     gains.md: 1.0

@@ -11,11 +11,11 @@
     environment.plane.normal: [0.7071067811865476, 0.0, -0.7071067811865476]
     environment.stiffness_n_per_m: [10000.0]
     environment.switch_times_s: [0.0]
-'/**/plant':
+/**/plant:
   ros__parameters:
     tool_mass_kg: 2.0
     initial_position_m: [0.5300660171779821, 0.3, 0.10606601717798213]
-'/**/trajectory':
+/**/trajectory:
   ros__parameters:
     path.type: ellipse
     path.center_m: [0.424, 0.3, 0.0]
@@ -25,7 +25,7 @@
     force.magnitude_n: 5.0
     force.direction: surface_normal
     path.ramp_s: 1.0
-'/**/controller':
+/**/controller:
   ros__parameters:
     model.tool_mass_kg: 2.0
     gains.md: 1.0

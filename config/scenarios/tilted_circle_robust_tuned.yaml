@@ -11,13 +11,13 @@
     environment.plane.normal: [0.7071067811865476, 0.0, -0.7071067811865476]
     environment.stiffness_n_per_m: [10000.0, 40000.0, 20000.0, 30000.0]
     environment.switch_times_s: [0.0, 2.0, 4.0, 6.0]
-'/**/plant':
+/**/plant:
   ros__parameters:
     tool_mass_kg: 10.0
     viscous_friction_n_m_s: [0.8, 0.8, 0.8]
     coulomb_friction_n_m: [0.5, 0.5, 0.5]
     initial_position_m: [0.527, 0.3, 0.103]
-'/**/trajectory':
+/**/trajectory:
   ros__parameters:
     path.type: ellipse
     path.center_m: [0.424, 0.3, 0.0]
@@ -27,7 +27,7 @@
     force.magnitude_n: 5.0
     force.direction: surface_normal
     path.ramp_s: 1.0
-'/**/controller':
+/**/controller:
   ros__parameters:
     model.tool_mass_kg: 2.0
     gains.md: 1.0

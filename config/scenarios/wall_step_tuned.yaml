@@ -10,18 +10,18 @@
     environment.plane.normal: [1.0, 0.0, 0.0]
     environment.stiffness_n_per_m: [10000.0]
     environment.switch_times_s: [0.0]
-'/**/plant':
+/**/plant:
   ros__parameters:
     tool_mass_kg: 2.0
     initial_position_m: [0.45, 0.04, 0.45]
-'/**/trajectory':
+/**/trajectory:
   ros__parameters:
     path.type: hold
     path.point_m: [0.45, 0.04, 0.45]
     path.step_times_s: [0.1]
     path.step_offsets_m: [0.005, 0.0, 0.0]
     force.magnitude_n: 0.0
-'/**/controller':
+/**/controller:
   ros__parameters:
     model.tool_mass_kg: 2.0
     gains.md: 1.0
