@@ -157,3 +157,26 @@ def test_without_ros_a_script_ends_in_one_line_naming_the_extra(name: str) -> No
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 2 and len(lines) == 1, result.stderr
     assert "pip install 'puma_force_ros[ros]'" in lines[0] and 'Traceback' not in lines[0]
+
+
+def test_mcap_bag_directories_need_no_rosbags_and_others_name_the_extra(tmp_path: Path) -> None:
+    from puma_force_ros.core.scenario import build_scenario
+    from puma_force_ros.core.simulator import simulate
+    from puma_force_ros.io.offline import write_simulation_mcap
+    from puma_force_ros.parameters import scenario_parameters
+
+    params = scenario_parameters('wall_step')
+    for values in params.values():
+        values['duration_s'] = 0.05
+    write_simulation_mcap(simulate(build_scenario(params)), tmp_path / 'bag', parameters=params)
+    no_rosbags = ('import sys; sys.modules["rosbags"] = None; from puma_force_ros import cli; '
+                  'sys.exit(cli.report(sys.argv[1:]))')
+    assert _script(no_rosbags, str(tmp_path / 'bag')).returncode == 0
+    info = (tmp_path / 'bag' / 'metadata.yaml').read_text()
+    (tmp_path / 'bag' / 'metadata.yaml').write_text(
+        info.replace('storage_identifier: mcap', 'storage_identifier: sqlite3').replace(
+            'bag_0.mcap', 'bag_0.db3'))
+    result = _script(no_rosbags, str(tmp_path / 'bag'))
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2 and len(lines) == 1, result.stderr
+    assert "pip install 'puma_force_ros[rosbag2]'" in lines[0]

@@ -18,7 +18,8 @@ A path that does not end in ``.mcap`` is written as a rosbag2 bag directory:
 
 `McapLogReader` reads such files and directories back as raw CDR messages, reads files cut
 short by a crash up to their last complete chunk, and reads rosbag2 directories written by
-other tools (``.mcap`` or ``.db3`` storage, the latter through ``rosbags``).
+other tools (``.mcap`` storage directly; ``.db3`` or compressed bags through ``rosbags``, the
+'rosbag2' extra).
 """
 
 from __future__ import annotations
@@ -589,24 +590,13 @@ class _BagDirSource:
             raise LogFileError(
                 f'Directory {path} is not a rosbag2 bag: it has no metadata.yaml.'
             )
-        try:
-            from pathlib import Path
-
-            from rosbags.rosbag2 import Reader
-
-            self._bag = Reader(Path(path))
-            self._bag.open()
-        except ImportError as exc:
-            raise LogFileError(
-                f'Reading the rosbag2 directory {path} needs the rosbags library ({exc}): '
-                "pip install 'puma_force_ros[rosbag2]'."
-            ) from exc
-        except Exception as exc:  # noqa: BLE001 - rosbags raises several error types
-            raise LogFileError(f'Bag directory {path} is unreadable: {exc}') from exc
+        self._bag: Any = None
         self._files: list[_FileSource] = []
+        compressed = self._compression_mode(metadata_path)  # also checks the file
         paths = self._storage_paths(metadata_path)
-        if not self._bag.compression_mode and paths and all(p.endswith('.mcap') for p in paths):
-            # Reading the MCAP files ourselves keeps the publish times rosbags drops.
+        if not compressed and paths and all(p.endswith('.mcap') for p in paths):
+            # MCAP storage is read directly (no rosbags needed), which also keeps the
+            # publish times rosbags drops.
             try:
                 for file_path in paths:
                     self._files.append(_FileSource(file_path))
@@ -614,6 +604,22 @@ class _BagDirSource:
                 self.close()
                 raise
             self.header = self._files[0].header
+        else:
+            try:
+                from pathlib import Path
+
+                from rosbags.rosbag2 import Reader
+
+                self._bag = Reader(Path(path))
+                self._bag.open()
+            except ImportError as exc:
+                raise LogFileError(
+                    f'Reading the rosbag2 directory {path} (storage other than MCAP, or '
+                    f'compressed) needs the rosbags library ({exc}): '
+                    "pip install 'puma_force_ros[rosbag2]'."
+                ) from exc
+            except Exception as exc:  # noqa: BLE001 - rosbags raises several error types
+                raise LogFileError(f'Bag directory {path} is unreadable: {exc}') from exc
         self.truncated = any(f.truncated for f in self._files)
 
     @staticmethod
@@ -626,7 +632,22 @@ class _BagDirSource:
             for name in info.get('relative_file_paths', [])
         ]
 
+    @staticmethod
+    def _compression_mode(metadata_path: str) -> str:
+        try:
+            with open(metadata_path, encoding='utf-8') as stream:
+                info = yaml.safe_load(stream)['rosbag2_bagfile_information']
+            return str(info.get('compression_mode') or '')
+        except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError) as exc:
+            raise LogFileError(f'Bag directory {os.path.dirname(metadata_path)} has an '
+                               f'unreadable metadata.yaml: {exc}') from exc
+
     def topics(self) -> dict[str, str]:
+        if self._bag is None:
+            merged: dict[str, str] = {}
+            for source in self._files:
+                merged.update(source.topics())
+            return merged
         return {c.topic: c.msgtype for c in self._bag.connections}
 
     def channel_metadata(self) -> dict[str, dict[str, str]]:
@@ -685,7 +706,8 @@ class _BagDirSource:
     def close(self) -> None:
         for source in self._files:
             source.close()
-        self._bag.close()
+        if self._bag is not None:
+            self._bag.close()
 
 
 class McapLogReader:
