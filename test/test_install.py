@@ -180,3 +180,12 @@ def test_mcap_bag_directories_need_no_rosbags_and_others_name_the_extra(tmp_path
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 2 and len(lines) == 1, result.stderr
     assert "pip install 'puma_force_ros[rosbag2]'" in lines[0]
+
+
+@pytest.mark.parametrize('name', ['bringup', 'simulate', 'replay', 'report', 'sweep', 'urdf'])
+def test_tool_help_exits_zero(name: str, tmp_path: Path) -> None:
+    result = subprocess.run([sys.executable, str(REPO / 'ros2_run' / name), '--help'],
+                            capture_output=True, text=True, timeout=60, cwd=tmp_path,
+                            env=dict(os.environ, PYTHONPATH=str(REPO)))
+    assert result.returncode == 0 and result.stdout.startswith('usage:'), result.stderr
+    assert list(tmp_path.iterdir()) == []
