@@ -4,6 +4,7 @@
     python -m puma_force_ros.bringup --scenario wall_step --controller classical
     python -m puma_force_ros.bringup --mode realtime --param control_period_s=0.001
     python -m puma_force_ros.bringup --list
+    python -m puma_force_ros.bringup --namespace robot1   # the whole graph in /robot1
 
 Every node (plant, ft_sensor, trajectory, controller and, unless ``--no-record`` /
 ``--no-view``, recorder and visualization)
@@ -107,6 +108,10 @@ def _parser() -> argparse.ArgumentParser:
                    default=int(env_domain) if env_domain.isdigit() else DEFAULT_DOMAIN_ID,
                    help='ROS_DOMAIN_ID of the graph (default: $ROS_DOMAIN_ID, else '
                         f'{DEFAULT_DOMAIN_ID})')
+    p.add_argument('--namespace', default='/', metavar='NS',
+                   help='ROS namespace of the whole graph, its clock included (every node '
+                        'started with -r __ns:=/NS -r /clock:=/NS/clock), so that several '
+                        'graphs share one domain (default: /)')
     p.add_argument('--discovery-range', choices=DISCOVERY_RANGES, default='LOCALHOST',
                    help='ROS_AUTOMATIC_DISCOVERY_RANGE of the graph (default: LOCALHOST)')
     rec = p.add_mutually_exclusive_group()
@@ -189,7 +194,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the process exit status."""
     args = _parser().parse_args(argv)
     if args.list:
-        for name in list_scenarios():
+        try:
+            names = list_scenarios()
+        except PumaForceError as exc:
+            print(f'error: {exc}', file=sys.stderr)
+            return 2
+        for name in names:
             print(name)
         return EXIT_OK
     problem = security_problem(os.environ)

@@ -46,6 +46,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
+from puma_force_ros import graph
 from puma_force_ros.core.control import ForcePositionController, Gains
 from puma_force_ros.core.scenario import build_controller_config
 from puma_force_ros.core.tick_assembly import StaleTrip, TickAssembly
@@ -106,10 +107,10 @@ def _from_assembly(name: str, doc: str) -> property:
 
 #: The inputs of a tick by name; /joint_states paces the run (see the module docstring).
 INPUTS = {
-    'joint_states': _Input('/joint_states', JointState, _joint_positions_rates),
-    'force': _Input('/ft_sensor/wrench', WrenchStamped, wrench_force),
-    'trajectory': _Input('/reference/trajectory', MultiDOFJointTrajectory, _kept),
-    'reference_wrench': _Input('/reference/wrench', WrenchStamped, _kept),
+    'joint_states': _Input('joint_states', JointState, _joint_positions_rates),
+    'force': _Input('ft_sensor/wrench', WrenchStamped, wrench_force),
+    'trajectory': _Input('reference/trajectory', MultiDOFJointTrajectory, _kept),
+    'reference_wrench': _Input('reference/wrench', WrenchStamped, _kept),
 }
 
 
@@ -135,10 +136,10 @@ class ControllerNode(Node):
         self.resets = 0
         self.endpoints = LoopEndpoints(self)
         self.command_publisher = self.endpoints.publisher(
-            Float64MultiArray, '/effort_controller/commands'
+            Float64MultiArray, 'effort_controller/commands'
         )
         self.signal_publishers = {
-            topic: self.endpoints.publisher(Vector3Stamped, topic)
+            topic: self.endpoints.publisher(Vector3Stamped, graph.topic(topic).ros_name)
             for topic in CONTROLLER_SIGNALS
         }
         self.input_subscriptions: list[Any] = []
@@ -218,7 +219,7 @@ class ControllerNode(Node):
         try:
             reference = reference_sample(trajectory, inputs['reference_wrench'], self._period_s)
         except MessageRejectedError as exc:
-            self.rejections('/reference/trajectory', exc)
+            self.rejections('reference/trajectory', exc)
             return
         if self.stale:
             # the acceleration estimate would difference across the missing ticks
