@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 __all__ = [
     'CONTROLLER_SIGNAL_SPECS',
+    'LOOP_INPUTS',
     'NODES',
     'QOS_CLASSES',
     'SIGNALS',
@@ -34,6 +35,7 @@ __all__ = [
     'TopicSpec',
     'carrier',
     'controller_signals',
+    'loop_inputs',
     'node',
     'node_names',
     'ros_name',
@@ -147,10 +149,13 @@ class ControllerSignal:
     unit: str
 
 
-#: QoS classes of the topics: 'loop' (reliable, keep-last 1000, transient local: nothing of
-#: the control loop may be lost), 'diagnostics' (rclpy's default depth 10), 'view' (reliable,
-#: volatile, depth 10: frames for viewers), 'latched' (reliable, transient local, depth 1: one
-#: message a late joiner still gets, e.g. the robot description).
+#: QoS classes of the topics: 'loop' (reliable, volatile, keep-last 1000: nothing of the
+#: control loop may be lost, and no message of it outlives the moment it was published, so no
+#: history of one run reaches a reader of the next; start-up is made safe by matching checks,
+#: not by history, and ``ros2 topic pub`` defaults are compatible), 'diagnostics' (rclpy's
+#: default depth 10), 'view' (reliable, volatile, depth 10: frames for viewers), 'latched'
+#: (reliable, transient local, depth 1: one message a late joiner still gets, e.g. the robot
+#: description; never a loop input).
 QOS_CLASSES: tuple[str, ...] = ('loop', 'diagnostics', 'view', 'latched')
 
 NODES: tuple[NodeSpec, ...] = (
@@ -217,12 +222,28 @@ TOPIC_SPECS: tuple[TopicSpec, ...] = (
     TopicSpec('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', '*', False,
               'diagnostics'),
     # The plant's run state (matched, stalled, complete, diverged), one message per change;
-    # 'loop' QoS so that a subscriber that joins late still gets every state.
+    # 'loop' QoS: the plant waits for its status subscribers before the first state.
     TopicSpec('plant/status', 'diagnostic_msgs/msg/DiagnosticStatus', 'plant', False, 'loop'),
     TopicSpec('visualization/markers', 'visualization_msgs/msg/MarkerArray', 'visualization',
               False, 'view'),
     TopicSpec('robot_description', 'std_msgs/msg/String', 'visualization', False, 'latched'),
 )
+
+
+#: The loop inputs of each node: the topics whose messages drive its ticks. Each is accepted
+#: only from the topic's publisher node of this graph (the nodes check the publisher's GID).
+LOOP_INPUTS: dict[str, tuple[str, ...]] = {
+    'plant': ('effort_controller/commands',),
+    'ft_sensor': ('contact/wrench',),
+    'trajectory': ('/clock',),
+    'controller': ('joint_states', 'ft_sensor/wrench', 'reference/trajectory',
+                   'reference/wrench'),
+}
+
+
+def loop_inputs(node_name: str) -> tuple[TopicSpec, ...]:
+    """The `TopicSpec` of each loop input of a node (none for a node outside the loop)."""
+    return tuple(topic(name) for name in LOOP_INPUTS.get(node_name, ()))
 
 
 def ros_name(name: str) -> str:

@@ -251,8 +251,9 @@ def test_controller_callbacks_never_publish_non_finite(controller_node: Any, dat
 def test_plant_never_integrates_or_publishes_non_finite(
     plant_node: Any, commands: list[list[float]]
 ) -> None:
-    from std_msgs.msg import Float64MultiArray
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+    from puma_force_ros.messages.common import command_label
     from puma_force_ros.nodes.runtime import Rejections
 
     node = plant_node
@@ -263,7 +264,11 @@ def test_plant_never_integrates_or_publishes_non_finite(
     node.started = True
     node._publish_state()
     for data in commands:
-        node.on_command(Float64MultiArray(data=data))
+        # each command answers the tick published last (the plant pairs them by label)
+        dim = MultiArrayDimension(label=command_label(node.tick), size=3, stride=3)
+        msg = Float64MultiArray(data=data)
+        msg.layout.dim = [dim]
+        node.on_command(msg)
         assert np.isfinite(node.plant.q).all() and np.isfinite(node.plant.qd).all()
     bad = sum(1 for d in commands if len(d) != 3 or not all(
         math.isfinite(v) and abs(v) <= 1e9 for v in d))
@@ -287,14 +292,15 @@ def test_bad_messages_through_real_subscriptions(ros_context: Any, executor: Any
     node = FtSensorNode(context=ros_context, parameter_overrides=_params('ft_sensor'))
     import rclpy
 
-    driver = rclpy.create_node('driver', context=ros_context)
+    # named as the graph's publisher of /contact/wrench: only the plant's messages count
+    driver = rclpy.create_node('plant', context=ros_context)
     out: list[Any] = []
     driver.create_subscription(WrenchStamped, '/ft_sensor/wrench', out.append, LOOP_QOS)
     pub = driver.create_publisher(WrenchStamped, '/contact/wrench', LOOP_QOS)
     executor.add_node(node)
     executor.add_node(driver)
     spin_until(executor, lambda: pub.get_subscription_count() >= 1, 20.0)
-    good = [conv.wrench_msg(conv.tick_ns(k, TE), np.full(3, float(k))) for k in (0, 1, 5)]
+    good = [conv.wrench_msg(conv.tick_ns(k, TE), np.full(3, float(k))) for k in (0, 1, 3)]
     bad = []
     for value in (math.nan, math.inf, -math.inf):
         msg = conv.wrench_msg(conv.tick_ns(2, TE), np.zeros(3))

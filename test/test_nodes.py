@@ -37,12 +37,19 @@ def overrides(values: dict[str, Any]) -> list[Any]:
 
 
 class Driver:
-    """Publishes to and records from the node under test."""
+    """Publishes to and records from the node under test.
+
+    A loop input is accepted only from the node the graph names as its publisher, so each
+    topic is published by a node of that name (``nodes``: the listener and those).
+    """
 
     def __init__(self, context: Any) -> None:
         import rclpy
 
+        self._context = context
         self.node = rclpy.create_node('driver', context=context)
+        self.nodes = [self.node]
+        self._talkers: dict[str, Any] = {}
         self.received: dict[str, list[Any]] = {}
         self.publishers: dict[str, Any] = {}
 
@@ -56,9 +63,17 @@ class Driver:
         return self.received[topic]
 
     def talk(self, topic: str, msg_type: type) -> Any:
+        import rclpy
+
+        from puma_force_ros import graph
         from puma_force_ros.nodes.endpoints import LOOP_QOS
 
-        self.publishers[topic] = self.node.create_publisher(msg_type, topic, LOOP_QOS)
+        name = graph.topic(topic).publisher
+        if name not in self._talkers:
+            self._talkers[name] = rclpy.create_node(name, context=self._context)
+            self.nodes.append(self._talkers[name])
+        talker = self._talkers[name]
+        self.publishers[topic] = talker.create_publisher(msg_type, topic, LOOP_QOS)
         return self.publishers[topic]
 
 
@@ -95,7 +110,7 @@ def test_ft_sensor_measures_like_the_core_and_rejects_bad_input(
     out = driver.listen('/ft_sensor/wrench', WrenchStamped)
     diagnostics = driver.listen('/diagnostics', DiagnosticArray)
     pub = driver.talk('/contact/wrench', WrenchStamped)
-    add(executor, node, driver.node)
+    add(executor, node, *driver.nodes)
     spin_until(executor, lambda: pub.get_subscription_count() >= 1, 20.0)
 
     te = values['control_period_s']
@@ -145,7 +160,7 @@ def test_trajectory_answers_each_tick_once(ros_context: Any, executor: Any) -> N
     traj = driver.listen('/reference/trajectory', MultiDOFJointTrajectory)
     wrench = driver.listen('/reference/wrench', WrenchStamped)
     pub = driver.talk('/clock', Clock)
-    add(executor, node, driver.node)
+    add(executor, node, *driver.nodes)
     spin_until(executor, lambda: pub.get_subscription_count() >= 2, 20.0)  # node + its clock
     te = values['control_period_s']
     for k in range(15):
@@ -190,7 +205,7 @@ def _controller_rig(ros_context: Any, executor: Any, values: dict[str, Any]) -> 
         '/reference/trajectory': driver.talk('/reference/trajectory', MultiDOFJointTrajectory),
         '/reference/wrench': driver.talk('/reference/wrench', WrenchStamped),
     }
-    add(executor, node, driver.node)
+    add(executor, node, *driver.nodes)
     spin_until(executor, lambda: all(p.get_subscription_count() >= 1 for p in pubs.values()),
                20.0)
     return node, driver, pubs
@@ -324,7 +339,7 @@ def _plant_rig(ros_context: Any, executor: Any, values: dict[str, Any]) -> Any:
     driver.listen('/contact/wrench', WrenchStamped)
     joints = driver.listen('/joint_states', JointState)
     pub = driver.talk('/effort_controller/commands', Float64MultiArray)
-    add(executor, node, driver.node)
+    add(executor, node, *driver.nodes)
     return node, driver, joints, pub
 
 
@@ -351,7 +366,7 @@ def test_plant_lockstep_integrates_like_the_core(ros_context: Any, executor: Any
     def answer_each_state() -> bool:
         nonlocal answered
         while answered < len(joints):  # one command per published state, in order
-            pub.publish(conv.command_msg(torques[answered]))
+            pub.publish(conv.command_msg(torques[answered], answered))
             answered += 1
         return node.done is not None
 
@@ -392,7 +407,7 @@ def test_plant_rejects_bad_commands_and_reports_lockstep_stall(
     counts = node.rejections.counter.counts
     assert counts['non_finite'] == 2 and counts['wrong_length'] == 1
     spin_until(executor, lambda: node.lockstep_stalls >= 1, 10.0)
-    pub.publish(conv.command_msg(np.zeros(3)))
+    pub.publish(conv.command_msg(np.zeros(3), 0))
     spin_until(executor, lambda: len(joints) >= 2, 10.0)
     assert node.tick == 1, ([conv.stamp_ns(m) for m in joints], node.commands,
                             node.unexpected_commands)
@@ -412,7 +427,7 @@ def test_plant_realtime_holds_counts_late_ticks_and_brakes(
     def answer_first_ten() -> bool:
         nonlocal sent
         while sent < min(len(joints), 10):
-            pub.publish(conv.command_msg(node.plant.arm.gravload(node.plant.q)))
+            pub.publish(conv.command_msg(node.plant.arm.gravload(node.plant.q), node.tick))
             sent += 1
         return node.done is not None
 

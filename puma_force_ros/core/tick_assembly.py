@@ -115,6 +115,12 @@ class TickAssembly:
         """Whether tick ``k`` is the last complete tick or older (its inputs come too late)."""
         return self.last_tick is not None and k <= self.last_tick
 
+    def missing(self, k: int) -> tuple[str, ...]:
+        """The inputs that have no value of tick ``k`` yet (all of them for a tick computed)."""
+        if self.computed(k):
+            return self._names
+        return tuple(n for n, b in self._buffers.items() if k not in b)
+
     def buffered(self) -> int:
         """How many input values are held, over every input and tick."""
         return sum(len(buffer) for buffer in self._buffers.values())

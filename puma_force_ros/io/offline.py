@@ -188,7 +188,7 @@ def write_simulation_mcap(
             values = {name: s[name][k] for name in carried}
             # The joint state's effort: the torque the plant applied over the last period.
             effort = s['tau'][k - 1] if k else zeros
-            for topic, msg in tick_messages(ns, values, effort):
+            for topic, msg in tick_messages(ns, values, effort, k):
                 log.write(topic, serialize_message(msg), ns, ns)
         if view:
             from puma_force_ros.io.view_log import write_view

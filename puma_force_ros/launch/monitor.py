@@ -95,10 +95,11 @@ class RunMonitor:
         # Deep reliable queues: the monitor drains in batches and must not lose ticks.
         deep = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
         noop = lambda msg: None  # noqa: E731 - drained by take_message, never called
-        # Transient local: the plant does not wait for this subscription, so it gets the
-        # states published before it matched.
+        # Volatile, as the plant offers it (no state of an earlier run may reach this one):
+        # the plant announces its first state only once this subscription is matched
+        # (its wait_for_status_subscribers).
         latched = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+                             durability=DurabilityPolicy.VOLATILE)
         status = graph.topic('plant/status').ros_name
         self._status_sub = self.node.create_subscription(DiagnosticStatus, status, noop,
                                                          latched)

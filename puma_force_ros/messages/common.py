@@ -28,6 +28,8 @@ __all__ = [
     'TOPICS',
     'RejectionCounter',
     'StampGuard',
+    'command_label',
+    'command_tick',
     'message_class',
     'tick_index',
     'tick_ns',
@@ -46,6 +48,7 @@ CONTROLLER_SIGNALS: dict[str, str] = graph.controller_signals()
 
 #: Reason keys of `MessageRejectedError` (the counters the nodes report on /diagnostics).
 REJECTION_REASONS: tuple[str, ...] = (
+    'foreign',
     'non_finite',
     'out_of_bounds',
     'wrong_length',
@@ -69,6 +72,24 @@ PLANT_STATES: tuple[str, ...] = ('matched', 'stalled', 'complete', 'diverged')
 #: Largest magnitude any input component may have: beyond it a value is a fault, not a
 #: measurement, and would overflow the control law's state (SI units: rad, N, m, N m).
 MAX_ABS = 1.0e9
+
+
+def command_label(tick: int | None) -> str:
+    """The layout label of a command answering tick ``tick``: ``'joints@k'`` (``'joints'``
+    without a tick).
+
+    Float64MultiArray has no header; the label of its one dimension is free text that stock
+    consumers of the array ignore, so it carries the pairing of the command with its tick.
+    """
+    return COMMAND_LABEL if tick is None else f'{COMMAND_LABEL}@{int(tick)}'
+
+
+def command_tick(label: str) -> int | None:
+    """The tick a command's layout label carries (`command_label`), or None if it has none."""
+    name, sep, tick = str(label).partition('@')
+    if not sep or name != COMMAND_LABEL or not tick.isdigit():
+        return None
+    return int(tick)
 
 
 def message_class(type_name: str) -> type:

@@ -27,12 +27,14 @@ from puma_force_ros.messages.common import (
     NS_PER_S,
     PLANT_STATES,
     REFERENCE_JOINT,
+    command_tick,
     tick_index,
 )
 
 __all__ = [
     'clock_ns',
     'command_array',
+    'command_tick_of',
     'decode_signals',
     'finite_vector3',
     'joint_state_arrays',
@@ -189,6 +191,25 @@ def reference_sample(traj: Any, wrench: Any, period_s: float | None = None) -> R
 def command_array(msg: Any) -> np.ndarray:
     """tau (3,) [N m] of a command, validated (an empty layout is accepted)."""
     return finite_vector3(msg.data, 'joint torque command')
+
+
+def command_tick_of(msg: Any) -> int:
+    """The tick k a command answers, from its layout label ``'joints@k'`` (`command_label`).
+
+    Raises
+    ------
+    MessageRejectedError
+        'bad_stamp' when the layout does not carry a tick (e.g. a hand-written command).
+    """
+    dims = list(msg.layout.dim)
+    tick = command_tick(dims[0].label) if len(dims) == 1 else None
+    if tick is None:
+        labels = [str(d.label) for d in dims]
+        raise MessageRejectedError(
+            'bad_stamp',
+            f'a command must carry the tick it answers as its one layout label '
+            f"'joints@<tick>', got labels {labels}.")
+    return tick
 
 
 def status_fields(msg: Any) -> tuple[str, str, dict[str, str]]:

@@ -36,11 +36,11 @@ from puma_force_ros.core.control import ControllerOutput
 from puma_force_ros.core.reference import ReferenceSample
 from puma_force_ros.messages.common import (
     BASE_FRAME,
-    COMMAND_LABEL,
     CONTROLLER_SIGNALS,
     JOINT_NAMES,
     NS_PER_S,
     REFERENCE_JOINT,
+    command_label,
 )
 
 __all__ = [
@@ -163,13 +163,20 @@ def reference_msgs(
     return traj, wrench_msg(ns, sample.f_d, out=wrench)
 
 
-def command_msg(tau: np.ndarray, out: Float64MultiArray | None = None) -> Float64MultiArray:
-    """/effort_controller/commands: tau (3,) [N m], layout [joints, 3, 3]."""
+def command_msg(tau: np.ndarray, tick: int | None = None,
+                out: Float64MultiArray | None = None) -> Float64MultiArray:
+    """/effort_controller/commands: tau (3,) [N m], layout [joints, 3, 3].
+
+    ``tick`` is the control tick k the command answers: the dimension's label is then
+    ``'joints@k'`` (`command_label`), which the plant pairs with its state of tick k.
+    """
+    label = command_label(tick)
     if out is None:
         msg = Float64MultiArray()
-        msg.layout.dim = [MultiArrayDimension(label=COMMAND_LABEL, size=3, stride=3)]
+        msg.layout.dim = [MultiArrayDimension(label=label, size=3, stride=3)]
     else:
         msg = out
+        msg.layout.dim[0].label = label
     msg.data = _floats(tau)
     return msg
 
@@ -225,7 +232,8 @@ def _text(value: object) -> str:
 
 
 def tick_messages(ns: int, values: Mapping[str, Any],
-                  effort: np.ndarray | None = None) -> list[tuple[str, Any]]:
+                  effort: np.ndarray | None = None,
+                  tick: int | None = None) -> list[tuple[str, Any]]:
     """[(topic, message)] of every tick topic of `puma_force_ros.graph` for one tick.
 
     Parameters
@@ -236,6 +244,8 @@ def tick_messages(ns: int, values: Mapping[str, Any],
         {signal: value at this tick} holding every signal the tick topics carry.
     effort : ndarray, optional
         (3,) [N m] the joint state reports (the torque applied over the previous period).
+    tick : int, optional
+        The tick index k, carried by the command's layout label (`command_msg`).
     """
     out: list[tuple[str, Any]] = []
     reference: tuple[MultiDOFJointTrajectory, WrenchStamped] | None = None
@@ -252,7 +262,7 @@ def tick_messages(ns: int, values: Mapping[str, Any],
         elif spec.type_name == 'geometry_msgs/msg/WrenchStamped':
             msg = wrench_msg(ns, values[spec.signals[0]])
         elif spec.type_name == 'std_msgs/msg/Float64MultiArray':
-            msg = command_msg(values[spec.signals[0]])
+            msg = command_msg(values[spec.signals[0]], tick)
         else:
             msg = vector3_msg(ns, values[spec.signals[0]])
         out.append((name, msg))

@@ -10,13 +10,21 @@ signals ``/controller/position`` (X), ``position_command`` (X_c), ``force_offset
 ``network_weights`` (norms of W1, W2, biases), each geometry_msgs/Vector3Stamped stamped t_k,
 and ``/diagnostics`` (1 Hz wall).
 
-Every input goes through one handler, `ControllerNode.on_input`: it is validated (finite,
-lengths, joint names, frame, stamps on the tick grid, not repeated, not older than the last
-accepted, not far ahead, not of a tick already computed; rejections are counted per reason)
-and handed to the ROS-free `puma_force_ros.core.tick_assembly.TickAssembly`, which buffers
-inputs by tick. When all four inputs of tick k are present the core
-``ForcePositionController.step`` runs once and its command and signals are published; ticks
-older than the last one computed are dropped.
+Every input comes only from its own publisher node of this graph (the plant, ft_sensor and
+trajectory, checked by GID; others are counted as ``foreign``, see ``endpoints.SourceCheck``)
+and goes through one handler, `ControllerNode.on_input`: its content is validated first
+(finite, within bounds, lengths, joint names, frame), then its stamp (on the tick grid, not
+of a tick already computed, at most ``AHEAD_TICKS`` past the present: the latest of the
+node's clock, the newest joint state accepted and the last tick computed; lockstep only ever
+produces the next tick, in realtime the inputs of one tick race each other); only then does
+it count for its tick: the ROS-free `puma_force_ros.core.tick_assembly.TickAssembly` buffers
+inputs by tick (a second value of one input for one tick is rejected as
+``duplicate_stamp``). So a malformed or far-future message never takes the place of a
+genuine one. When all four inputs of tick k are present the core
+``ForcePositionController.step`` runs once and its command (labelled with k, see
+``messages.encode.command_msg``) and signals are published; ticks older than the last one
+computed are dropped. While a tick is incomplete for longer than ``WAIT_WARN_S`` of wall time
+/diagnostics says WARN and names the inputs it waits for.
 
 Stale inputs: when the newest joint state is more than ``stale_ticks`` ahead of the last tick
 computed (an input stopped arriving or keeps being rejected) the controller stops publishing
@@ -36,6 +44,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -52,12 +61,13 @@ from puma_force_ros.core.tick_assembly import StaleTrip, TickAssembly
 from puma_force_ros.nodes.conversions import (
     CONTROLLER_SIGNALS,
     MessageRejectedError,
-    StampGuard,
     command_msg,
     controller_signal_msgs,
     joint_state_arrays,
+    reference_arrays,
     reference_sample,
     stamp_ns,
+    tick_index,
     wrench_force,
 )
 from puma_force_ros.nodes.endpoints import LoopEndpoints
@@ -75,8 +85,12 @@ from puma_force_ros.nodes.runtime import (
 
 __all__ = ['ControllerNode', 'main']
 
-#: How far ahead of the node's present a stamp may lie [ns].
-FUTURE_HORIZON_NS = 1_000_000_000
+#: How many ticks past the present (the latest of the node's clock, the newest joint state
+#: and the last tick computed) an input may lie (lockstep sends tick L + 1 only; in realtime
+#: the inputs of one tick race each other).
+AHEAD_TICKS = 2
+#: Wall time [s] a started tick may stay incomplete before /diagnostics warns.
+WAIT_WARN_S = 1.0
 _GAINS = ('gains.md', 'gains.kv', 'gains.kp', 'gains.ki')
 
 
@@ -95,7 +109,13 @@ def _joint_positions_rates(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _kept(msg: Any) -> Any:
-    # the trajectory and its wrench are validated together, once the tick is complete
+    # validated now, so that a malformed reference never takes the place of its tick's own
+    reference_arrays(msg)
+    return msg
+
+
+def _reference_wrench(msg: Any) -> Any:
+    wrench_force(msg)
     return msg
 
 
@@ -109,7 +129,7 @@ INPUTS = {
     'joint_states': _Input('/joint_states', JointState, _joint_positions_rates),
     'force': _Input('/ft_sensor/wrench', WrenchStamped, wrench_force),
     'trajectory': _Input('/reference/trajectory', MultiDOFJointTrajectory, _kept),
-    'reference_wrench': _Input('/reference/wrench', WrenchStamped, _kept),
+    'reference_wrench': _Input('/reference/wrench', WrenchStamped, _reference_wrench),
 }
 
 
@@ -125,9 +145,8 @@ class ControllerNode(Node):
         self.controller = ForcePositionController(build_controller_config(values))
         self.params.on_change(self._on_parameters_changed)
         self.rejections = Rejections(self)
-        self.input_guards = {
-            name: StampGuard(self._period_s, FUTURE_HORIZON_NS, name) for name in INPUTS
-        }
+        self._waiting: tuple[int, float] | None = None  # (tick, wall time) first input came
+        self._newest_state = -1  # newest tick of an accepted joint state (the plant's present)
         self.assembly = TickAssembly(tuple(INPUTS), values['stale_ticks'],
                                      pacing='joint_states', on_stale=self._log_stale)
         self.steps = 0
@@ -150,8 +169,8 @@ class ControllerNode(Node):
 
     def reset(self) -> None:
         """Start afresh (a new run): forget buffered inputs and stamps, reset the law."""
-        for guard in self.input_guards.values():
-            guard.reset()
+        self._waiting = None
+        self._newest_state = -1
         self.assembly.reset()
         self.controller.reset()
         self.resets += 1
@@ -159,7 +178,10 @@ class ControllerNode(Node):
     # ------------------------------------------------------------------ graph
 
     def _open_when_matched(self) -> None:
-        if self.command_publisher.get_subscription_count() < 1:
+        # every reader of every output matched (the loop keeps no history), the plant's
+        # command subscription among them; each input's own publisher known
+        if not (self.endpoints.matched([self.command_publisher.topic_name])
+                and self.endpoints.sources_known(spec.topic for spec in INPUTS.values())):
             return
         self._gate.cancel()
         # one wake-up handles every input already queued (see LoopEndpoints.inputs)
@@ -186,21 +208,47 @@ class ControllerNode(Node):
         """Validate input ``name`` (a key of `INPUTS`) of tick k, buffer it, and step the law
         when it completes tick k."""
         spec = INPUTS[name]
-        guard = self.input_guards[name]
         try:
-            ns = stamp_ns(msg)
-            k = guard.check(ns, self.get_clock().now().nanoseconds)
-            if self.assembly.computed(k):
-                raise MessageRejectedError(
-                    'past_stamp', f'tick {k} was already computed (last tick {self.last_tick}).')
-            value = spec.decode(msg)
+            value = spec.decode(msg)  # the content first: a bad message never holds a tick
+            k = self._tick_of(spec.topic, stamp_ns(msg))
         except MessageRejectedError as exc:
             self.rejections(spec.topic, exc)
             return
-        guard.accept(ns)
+        refused = self.assembly.refused
         inputs = self.assembly.add(name, k, value)
+        if self.assembly.refused != refused:
+            self.rejections(spec.topic, MessageRejectedError(
+                'duplicate_stamp', f'a value of tick {k} was already accepted.'))
+            return
+        if name == 'joint_states':
+            self._newest_state = max(self._newest_state, k)
         if inputs is not None:
+            self._waiting = None
             self._step(k, inputs)
+        elif self._waiting is None or self._waiting[0] < k:
+            self._waiting = (k, time.monotonic())
+
+    def _tick_of(self, topic: str, ns: int) -> int:
+        """The tick of an input stamped ``ns`` [ns], if a tick this node can be answering."""
+        k = tick_index(ns, self._period_s)
+        last = self.last_tick
+        if last is not None and k <= last:
+            raise MessageRejectedError(
+                'past_stamp', f'{topic}: tick {k} was already computed (last tick {last}).')
+        clock_tick = int(round(self.get_clock().now().nanoseconds / (self._period_s * 1e9)))
+        present = max(clock_tick, self._newest_state, -1 if last is None else last)
+        if k > present + AHEAD_TICKS:
+            raise MessageRejectedError(
+                'future_stamp', f'{topic}: tick {k} lies more than {AHEAD_TICKS} ticks past the '
+                                f'present tick {present}.')
+        return k
+
+    def waiting_for(self) -> tuple[int, list[str]] | None:
+        """(tick, input topics missing) while a tick has been incomplete for ``WAIT_WARN_S``."""
+        if self._waiting is None or time.monotonic() - self._waiting[1] < WAIT_WARN_S:
+            return None
+        k = self._waiting[0]
+        return k, [INPUTS[n].topic for n in self.assembly.missing(k)]
 
     def _log_stale(self, trip: StaleTrip) -> None:
         missing = [INPUTS[name].topic for name in trip.missing]
@@ -214,7 +262,7 @@ class ControllerNode(Node):
 
     def _step(self, k: int, inputs: dict[str, Any]) -> None:
         q, qd = inputs['joint_states']
-        trajectory = inputs['trajectory']
+        trajectory = inputs['trajectory']  # both reference messages validated on arrival
         try:
             reference = reference_sample(trajectory, inputs['reference_wrench'], self._period_s)
         except MessageRejectedError as exc:
@@ -240,7 +288,7 @@ class ControllerNode(Node):
         if self.assembly.resume():
             self.get_logger().info(f'all inputs present again at tick {k}; commands resume.')
         ns = stamp_ns(trajectory)
-        self._command = command_msg(output.tau, out=self._command)
+        self._command = command_msg(output.tau, k, out=self._command)
         self.command_publisher.publish(self._command)
         self._signals = controller_signal_msgs(ns, output, out=self._signals)
         for topic, signal in self._signals.items():
@@ -269,6 +317,7 @@ class ControllerNode(Node):
             'steps': self.steps,
             'last_tick': -1 if self.last_tick is None else self.last_tick,
             'stale': self.stale,
+            'waiting_tick': -1 if self._waiting is None else self._waiting[0],
             'stale_trips': self.stale_trips,
             'resumes': self.resumes,
             'dropped_ticks': self.dropped_ticks,
@@ -281,6 +330,10 @@ class ControllerNode(Node):
     def _health_level(self) -> tuple[bytes, str]:
         if self.stale:
             return DiagnosticStatus.WARN, 'inputs stale: commands stopped'
+        waiting = self.waiting_for()
+        if waiting is not None:
+            k, missing = waiting
+            return DiagnosticStatus.WARN, f'waiting for {", ".join(missing)} of tick {k}'
         return DiagnosticStatus.OK, 'ok'
 
 

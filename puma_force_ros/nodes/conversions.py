@@ -26,6 +26,7 @@ from puma_force_ros.messages.common import (
 from puma_force_ros.messages.decode import (
     clock_ns,
     command_array,
+    command_tick_of,
     finite_vector3,
     joint_state_arrays,
     reference_arrays,
@@ -63,6 +64,7 @@ __all__ = [
     'clock_ns',
     'command_array',
     'command_msg',
+    'command_tick_of',
     'controller_signal_msgs',
     'diagnostic_array_msg',
     'finite_vector3',

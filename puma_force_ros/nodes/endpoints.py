@@ -1,11 +1,20 @@
 """Endpoints of the control loop: its QoS, publishers and subscriptions with few event
-handlers, and the direct take of what is already queued (inputs and the /clock of
-use_sim_time) so that one executor wake-up handles a whole tick.
+handlers, the check of each input message's source (`SourceCheck`), and the direct take of
+what is already queued (inputs and the /clock of use_sim_time) so that one executor wake-up
+handles a whole tick.
+
+Who may drive a run: a loop input (`puma_force_ros.graph.LOOP_INPUTS`) is accepted only from
+a publisher of the node the graph names as the topic's publisher, in this node's namespace.
+The publisher is known by its GID (the ``publisher_gid`` of each message's info); the graph
+API maps a GID to its node once, and the verdict is kept, so each message costs one dict
+lookup. Anything else (``ros2 topic pub``, a node of another name) is rejected, counted per
+source (``foreign`` and ``foreign <source>`` on /diagnostics) and named once in the log.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
+import time
 from typing import Any
 
 from rclpy.event_handler import (
@@ -25,10 +34,13 @@ from rclpy.qos import (
 from rclpy.subscription import Subscription
 from rclpy.time_source import TimeSource
 
+from puma_force_ros import graph
+
 __all__ = [
     'LOOP_QOS',
     'QUEUED_BATCH',
     'LoopEndpoints',
+    'SourceCheck',
     'clock_subscription',
     'take_clock',
     'take_queued',
@@ -37,16 +49,110 @@ __all__ = [
 #: At most this many queued messages of one topic are taken per executor wake-up.
 QUEUED_BATCH = 16
 
-#: Every topic of the control loop: nothing may be dropped, even when a reader lags.
-#: Transient local: a reader that matches a writer late (discovery is not symmetric, so a
-#: writer can see its reader before the reader sees it) still gets what was published, e.g.
-#: the tick-0 answers at start-up. Volatile readers (ros2 topic echo) remain compatible.
+#: Every topic of the control loop: nothing may be dropped, even when a reader lags (keep
+#: last 1000, reliable). Volatile: no message outlives its publication, so a reader of a later
+#: run (or a late ``ros2 topic echo``) never gets history of an earlier one; start-up is safe
+#: because every node publishes only once its publishers matched their readers (see
+#: `LoopEndpoints.matched`). A ``ros2 topic pub`` with default QoS (reliable, volatile) is
+#: compatible, and is then refused by `SourceCheck` on a loop input.
 LOOP_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=1000,
     reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    durability=DurabilityPolicy.VOLATILE,
 )
+
+#: Node name of a graph endpoint whose node is not yet known (rmw_dds_common's graph cache).
+_UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
+#: An unknown source is looked up again at most this often [s].
+_RETRY_S = 0.05
+
+
+def _gid_text(gid: bytes) -> str:
+    return '.'.join(f'{b:02x}' for b in gid)
+
+
+def _fqn(namespace: str, name: str) -> str:
+    return f'{namespace.rstrip("/")}/{name}'
+
+
+class SourceCheck:
+    """Accepts a loop input only from its own publisher node in this graph (module docstring).
+
+    Parameters
+    ----------
+    node : Node
+        The subscribing node; the expected publishers live in its namespace.
+    """
+
+    def __init__(self, node: Node) -> None:
+        self._node = node
+        self._namespace = node.get_namespace()
+        self._expected: dict[str, str] = {}
+        self._verdicts: dict[str, dict[bytes, bool | str]] = {}
+        self._retry_at: dict[bytes, float] = {}
+        self.foreign = 0
+        self.by_source: dict[str, int] = {}
+
+    def expected(self, topic: str) -> str:
+        """The fully qualified name of the node whose messages on ``topic`` are accepted."""
+        spec = self._expected.get(topic)
+        if spec is None:
+            spec = _fqn(self._namespace, graph.topic(topic).publisher)
+            self._expected[topic] = spec
+            self._verdicts[topic] = {}
+        return spec
+
+    def publisher_known(self, topic: str) -> bool:
+        """Whether the graph shows a publisher of the expected node on ``topic`` (start-up)."""
+        expected = self.expected(topic)
+        return any(_fqn(i.node_namespace, i.node_name) == expected
+                   for i in self._node.get_publishers_info_by_topic(topic))
+
+    def accepts(self, topic: str, info: Any) -> bool:
+        """Whether the message whose info is ``info`` comes from the expected publisher; a
+        foreign one is counted (and its source named in the log the first time)."""
+        gid = info['publisher_gid'] if info else None
+        key = bytes(gid['data']) if gid else b''
+        verdict = self._verdicts[topic].get(key)
+        if verdict is None:
+            verdict = self._resolve(topic, key)
+        if verdict is True:
+            return True
+        self.foreign += 1
+        count = self.by_source.get(verdict, 0) + 1
+        self.by_source[verdict] = count
+        if count == 1:
+            self._node.get_logger().warning(
+                f'rejecting messages on {topic} from {verdict}: only {self.expected(topic)} of '
+                "this graph drives it; they are counted as 'foreign' on /diagnostics.")
+        return False
+
+    def _resolve(self, topic: str, key: bytes) -> bool | str:
+        """Look the GID up in the graph once; the verdict is kept when the node is known."""
+        now = time.monotonic()
+        if key and self._retry_at.get(key, 0.0) > now:
+            return f'GID {_gid_text(key)} (node not yet known)'
+        self._retry_at[key] = now + _RETRY_S
+        for info in self._node.get_publishers_info_by_topic(topic):
+            gid = bytes(info.endpoint_gid)
+            n = min(len(gid), len(key))
+            if n == 0 or gid[:n] != key[:n]:
+                continue
+            if info.node_name == _UNKNOWN_NODE:
+                break
+            fqn = _fqn(info.node_namespace, info.node_name)
+            verdict: bool | str = True if fqn == self.expected(topic) else (
+                f'{fqn} (GID {_gid_text(key)})')
+            self._verdicts[topic][key] = verdict
+            self._retry_at.pop(key, None)
+            return verdict
+        return f'GID {_gid_text(key)} (node not yet known)' if key else 'an unknown publisher'
+
+    def values(self) -> dict[str, int]:
+        """{'foreign': n, 'foreign <source>': n, ...} for /diagnostics."""
+        return {'foreign': self.foreign,
+                **{f'foreign {source}': n for source, n in self.by_source.items()}}
 
 
 class LoopEndpoints:
@@ -70,14 +176,38 @@ class LoopEndpoints:
     def __init__(self, node: Node) -> None:
         self._node = node
         self.incompatible_qos = 0
-        self._inputs: list[tuple[Subscription, Callable[[Any], None]]] = []
+        self.sources = SourceCheck(node)
+        self._inputs: list[tuple[Subscription, Callable[[Any, Any], None]]] = []
+        self._publishers: list[Publisher] = []
 
     def publisher(self, msg_type: type, topic: str, qos: QoSProfile | int = LOOP_QOS
                   ) -> Publisher:
         """A publisher without QoS event handlers."""
-        return self._node.create_publisher(
+        publisher = self._node.create_publisher(
             msg_type, topic, qos,
             event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+        self._publishers.append(publisher)
+        return publisher
+
+    def matched(self, consumers: Iterable[str] = ()) -> bool:
+        """Whether every publisher made here is matched with every subscription the graph
+        shows on its topic, and each topic in ``consumers`` has at least one.
+
+        The loop's topics keep no history: a node publishes its first tick only once this
+        holds, so no reader that exists then misses it.
+        """
+        node = self._node
+        needed = set(consumers)
+        for publisher in self._publishers:
+            matched = publisher.get_subscription_count()
+            topic = publisher.topic_name
+            if matched < node.count_subscribers(topic) or (topic in needed and matched < 1):
+                return False
+        return True
+
+    def sources_known(self, topics: Iterable[str]) -> bool:
+        """Whether each topic shows a publisher of the node expected to publish it."""
+        return all(self.sources.publisher_known(topic) for topic in topics)
 
     def subscription(self, msg_type: type, topic: str, callback: Callable[[Any], None],
                      qos: QoSProfile = LOOP_QOS) -> Subscription:
@@ -98,23 +228,37 @@ class LoopEndpoints:
                ) -> list[Subscription]:
         """Subscribe the node's loop inputs, ``(msg_type, topic, handler)`` each.
 
-        The callback of each runs ``handler`` on its message, then `take_queued`: whatever
-        is already queued on the node's inputs and on its /clock (use_sim_time) is handled in
+        Only messages of the topic's own publisher reach ``handler`` (`SourceCheck`). The
+        callback of each runs ``handler`` on its message, then `take_queued`: whatever is
+        already queued on the node's inputs and on its /clock (use_sim_time) is handled in
         the same executor wake-up instead of one wake-up per message.
         """
         specs = list(specs)
+        checked = [(msg_type, topic, self._checked(topic, handler))
+                   for msg_type, topic, handler in specs]
         subscriptions = [
             self.subscription(msg_type, topic, self._batched(handler))
-            for msg_type, topic, handler in specs
+            for msg_type, topic, handler in checked
         ]
         self._inputs.extend(
-            (subscription, handler) for subscription, (_, _, handler) in zip(subscriptions, specs))
+            (subscription, handler)
+            for subscription, (_, _, handler) in zip(subscriptions, checked))
         return subscriptions
 
-    def _batched(self, handler: Callable[[Any], None]) -> Callable[[Any], None]:
-        def callback(msg: Any) -> None:
+    def _checked(self, topic: str, handler: Callable[[Any], None]
+                 ) -> Callable[[Any, Any], None]:
+        accepts = self.sources.accepts
+        self.sources.expected(topic)
+
+        def checked(msg: Any, info: Any) -> None:
+            if accepts(topic, info):
+                handler(msg)
+        return checked
+
+    def _batched(self, handler: Callable[[Any, Any], None]) -> Callable[[Any, Any], None]:
+        def callback(msg: Any, info: Any) -> None:
             take_clock(self._node)  # the present first: the stamp guards compare with it
-            handler(msg)
+            handler(msg, info)
             self.take_queued()
         return callback
 
@@ -123,22 +267,23 @@ class LoopEndpoints:
         ``limit`` per topic) now; returns how many messages were taken."""
         taken = take_clock(self._node, limit)
         for subscription, handler in self._inputs:
-            taken += take_queued(subscription, handler, limit)
+            taken += take_queued(subscription, handler, limit, info=True)
         return taken
 
     def values(self) -> dict[str, int]:
-        """{'incompatible_qos': n} for /diagnostics."""
-        return {'incompatible_qos': self.incompatible_qos}
+        """{'incompatible_qos': n, 'foreign': n, 'foreign <source>': n ...} for /diagnostics."""
+        return {'incompatible_qos': self.incompatible_qos, **self.sources.values()}
 
 
 def take_queued(subscription: Subscription, callback: Callable[..., None],
-                limit: int | None = None, *, raw: bool = False) -> int:
+                limit: int | None = None, *, raw: bool = False, info: bool = False) -> int:
     """Call ``callback(msg)`` on each message already queued on ``subscription``, taken
     directly (no executor wake-up per message), at most ``limit``; returns how many.
 
     With ``raw`` the messages are taken serialized and the callback gets
-    ``(bytes, message_info)``. The executor may still hold a ready event for a message taken
-    here: its own take then comes back empty and it calls nothing.
+    ``(bytes, message_info)``; with ``info`` it gets ``(msg, message_info)``. The executor
+    may still hold a ready event for a message taken here: its own take then comes back empty
+    and it calls nothing.
     """
     taken = 0
     with subscription.handle:
@@ -148,7 +293,7 @@ def take_queued(subscription: Subscription, callback: Callable[..., None],
             result = take(msg_type, raw)
             if result is None:
                 break
-            if raw:
+            if raw or info:
                 callback(result[0], result[1])
             else:
                 callback(result[0])

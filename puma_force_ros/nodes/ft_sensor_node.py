@@ -7,11 +7,16 @@ Publishes ``/ft_sensor/wrench`` (WrenchStamped, measured F_e [N], the same stamp
 ``/diagnostics`` (1 Hz wall).
 
 Each accepted tick is passed once through the core ``FtSensorModel.measure`` (bias, noise,
-low-pass, delay). Messages with non-finite values, another frame than ``base_link``, stamps
-off the tick grid, repeated, older than the last or far ahead are rejected and counted.
+low-pass, delay). Only the plant's messages count (checked by GID; others are counted as
+``foreign``, see ``endpoints.SourceCheck``); messages with non-finite values, another frame
+than ``base_link``, stamps off the tick grid, repeated, older than the last or more than
+``AHEAD_TICKS`` ahead of the present are rejected and counted, the content checked before
+the stamp is recorded.
 
-The input subscription is created only once /ft_sensor/wrench has a subscriber, so a lockstep
-plant that sees this node's subscription knows the whole path is matched.
+The input subscription is created only once /ft_sensor/wrench is matched with every reader
+the graph shows (the controller's among them) and the plant's /contact/wrench publisher is
+known, so a lockstep plant that sees this node's subscription knows the whole path is matched
+(the loop's topics keep no history).
 
 Parameters
 ----------
@@ -49,8 +54,9 @@ from puma_force_ros.nodes.runtime import (
 
 __all__ = ['FtSensorNode', 'main']
 
-#: How far ahead of the node's present a stamp may lie [ns].
-FUTURE_HORIZON_NS = 1_000_000_000
+#: How many ticks ahead of the present (the later of the node's clock and the last accepted
+#: stamp) a stamp may lie: the plant sends the next tick only.
+AHEAD_TICKS = 2
 
 
 class FtSensorNode(Node):
@@ -63,7 +69,8 @@ class FtSensorNode(Node):
         self.params.on_change(self._on_parameters_changed)
         self._period_s = self.params.values['control_period_s']
         self.sensor = FtSensorModel(build_sensor_config(self.params.values))
-        self.guard = StampGuard(self._period_s, FUTURE_HORIZON_NS, '/contact/wrench')
+        self.guard = StampGuard(self._period_s, int(round(AHEAD_TICKS * self._period_s * 1e9)),
+                                '/contact/wrench')
         self.rejections = Rejections(self)
         self.received = 0
         self.published = 0
@@ -76,7 +83,8 @@ class FtSensorNode(Node):
         self.health = Health(self, 'ft_sensor', self._health_values)
 
     def _open_when_matched(self) -> None:
-        if self.publisher.get_subscription_count() < 1:
+        if not (self.endpoints.matched(['/ft_sensor/wrench'])
+                and self.endpoints.sources_known(['/contact/wrench'])):
             return
         self._gate.cancel()
         (self.subscription,) = self.endpoints.inputs(

@@ -37,6 +37,14 @@ logs 'scenario complete' with the tick count and `done` becomes 0, which ends ``
 status 0. Commands with non-finite values or wrong lengths are rejected and counted, never
 integrated; saturated ticks are counted (core ``Plant.saturations``).
 
+Which command counts: only one published by this graph's controller (its GID; any other
+source is rejected and counted as ``foreign``, see ``endpoints.SourceCheck``), carrying the
+tick it answers in its layout label ``'joints@k'`` (``messages.common.command_label``).
+Lockstep integrates on the command of exactly the tick published last (an earlier or later
+tick is rejected as ``past_stamp`` / ``future_stamp``); realtime keeps the newest command
+whose tick is not ahead of the last published one and at most ``command_timeout_ticks``
+behind it.
+
 Parameters
 ----------
 The shared ones, ``mode``, ``plant_step_s``, ``integrator``, ``tool_mass_kg``, friction,
@@ -75,6 +83,7 @@ from puma_force_ros.nodes.conversions import (
     MessageRejectedError,
     clock_msg,
     command_array,
+    command_tick_of,
     joint_state_msg,
     tick_ns,
     wrench_msg,
@@ -128,6 +137,7 @@ class PlantNode(Node):
         self._new_command: np.ndarray | None = None  # realtime: received since last tick
         self._held = np.zeros(3)
         self._ticks_without_command = 0
+        self._command_tick = -1  # tick of the last command accepted
         self.braking = False
         self.commands = 0
         self.unexpected_commands = 0
@@ -165,6 +175,7 @@ class PlantNode(Node):
         self._held = np.zeros(3)
         self._new_command = None
         self._ticks_without_command = 0
+        self._command_tick = -1
         self.braking = False
 
     # ------------------------------------------------------------------ start
@@ -174,6 +185,8 @@ class PlantNode(Node):
         extra = self._extra_subscribers
         if self.command_subscription.get_publisher_count() < 1:
             return False
+        if not self.endpoints.sources_known([self.command_subscription.topic_name]):
+            return False  # the controller's publisher must be known to accept its commands
         for publisher, topic in (
             (self.joint_publisher, '/joint_states'),
             (self.contact_publisher, '/contact/wrench'),
@@ -272,15 +285,23 @@ class PlantNode(Node):
         self.done = status
 
     def on_command(self, msg: Float64MultiArray) -> None:
-        """Lockstep: integrate on the command of tick k; realtime: keep it for the next tick."""
+        """Lockstep: integrate on the command of tick k; realtime: keep it for the next tick.
+
+        Only the controller's messages get here (`LoopEndpoints.inputs`); the content is
+        validated before the tick it answers counts.
+        """
         try:
             tau = command_array(msg)
+            k = command_tick_of(msg)
+            if self.started and self.done is None:
+                self._check_command_tick(k)
         except MessageRejectedError as exc:
             self.rejections('/effort_controller/commands', exc)
             return
         if not self.started or self.done is not None:
             self.unexpected_commands += 1
             return
+        self._command_tick = k
         self.commands += 1
         if self._published_at is not None:
             self._record_latency(time.monotonic() - self._published_at)
@@ -294,6 +315,22 @@ class PlantNode(Node):
                 self._publish_state()
         else:
             self._new_command = tau
+
+    def _check_command_tick(self, k: int) -> None:
+        """Refuse a command that does not answer a tick this mode can be waiting for."""
+        if self.mode == 'lockstep':
+            low, high = self.tick, self.tick
+        else:
+            low = max(self._command_tick + 1, self.tick - self._command_timeout_ticks)
+            high = self.tick
+        if k > high:
+            raise MessageRejectedError(
+                'future_stamp', f'the command answers tick {k}, but the last tick published '
+                                f'is {self.tick}.')
+        if k < low:
+            raise MessageRejectedError(
+                'past_stamp', f'the command answers tick {k}; this {self.mode} plant takes '
+                              f'ticks {low} to {high} now.')
 
     def _realtime_tick(self) -> None:
         if self.done is not None:
@@ -371,7 +408,8 @@ class PlantNode(Node):
         if self.braking:
             return DiagnosticStatus.ERROR, 'watchdog: braking, no commands'
         if self.lockstep_stalls and self._waiting_since is not None:
-            return DiagnosticStatus.WARN, 'lockstep: waiting for the controller'
+            return (DiagnosticStatus.WARN, f'lockstep: waiting for the command of tick '
+                                           f'{self.tick} on /effort_controller/commands')
         if not self.started:
             return DiagnosticStatus.OK, 'waiting for the graph'
         return DiagnosticStatus.OK, 'running' if self.done is None else 'scenario complete'

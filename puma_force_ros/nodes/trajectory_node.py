@@ -7,11 +7,15 @@ Publishes ``/reference/trajectory`` (trajectory_msgs/MultiDOFJointTrajectory: on
 X_d [m], Xdot_d [m/s], Xddot_d [m/s^2]) and ``/reference/wrench`` (WrenchStamped, F_d [N]),
 both stamped t_k, frame ``base_link``; ``/diagnostics`` (1 Hz wall).
 
-One sample of the core ``Reference.sample(k T_e)`` per tick; a repeated or backwards clock
-and a clock off the tick grid are ignored (counted as rejections).
+One sample of the core ``Reference.sample(k T_e)`` per tick; only the plant's /clock counts
+(checked by GID; others are counted as ``foreign``, see ``endpoints.SourceCheck``); a
+repeated or backwards clock and a clock off the tick grid are ignored (counted as
+rejections).
 
-The /clock subscription is created only once both reference topics have a subscriber, so a
-lockstep plant that sees this node's reliable /clock subscription knows the path is matched.
+The /clock subscription is created only once both reference topics are matched with every
+reader the graph shows (the controller's among them) and the plant's /clock publisher is
+known, so a lockstep plant that sees this node's reliable /clock subscription knows the path
+is matched (the loop's topics keep no history).
 
 Parameters
 ----------
@@ -77,10 +81,8 @@ class TrajectoryNode(Node):
         self.health = Health(self, 'trajectory', self._health_values)
 
     def _open_when_matched(self) -> None:
-        if (
-            self.trajectory_publisher.get_subscription_count() < 1
-            or self.wrench_publisher.get_subscription_count() < 1
-        ):
+        topics = ('/reference/trajectory', '/reference/wrench')
+        if not (self.endpoints.matched(topics) and self.endpoints.sources_known(['/clock'])):
             return
         self._gate.cancel()
         (self.subscription,) = self.endpoints.inputs([(Clock, '/clock', self.on_clock)])
