@@ -34,6 +34,7 @@ __all__ = [
     'SignalSpec',
     'TopicSpec',
     'carrier',
+    'consumers',
     'controller_signals',
     'loop_inputs',
     'node',
@@ -244,6 +245,12 @@ LOOP_INPUTS: dict[str, tuple[str, ...]] = {
 def loop_inputs(node_name: str) -> tuple[TopicSpec, ...]:
     """The `TopicSpec` of each loop input of a node (none for a node outside the loop)."""
     return tuple(topic(name) for name in LOOP_INPUTS.get(node_name, ()))
+
+
+def consumers(name: str) -> tuple[str, ...]:
+    """The nodes that take topic ``name`` (relative or ROS name) as a loop input."""
+    spec = topic(name)
+    return tuple(n for n, inputs in LOOP_INPUTS.items() if spec.name in inputs)
 
 
 def ros_name(name: str) -> str:

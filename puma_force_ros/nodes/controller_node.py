@@ -180,7 +180,7 @@ class ControllerNode(Node):
     def _open_when_matched(self) -> None:
         # every reader of every output matched (the loop keeps no history), the plant's
         # command subscription among them; each input's own publisher known
-        if not (self.endpoints.matched([self.command_publisher.topic_name])
+        if not (self.endpoints.matched()
                 and self.endpoints.sources_known(spec.topic for spec in INPUTS.values())):
             return
         self._gate.cancel()

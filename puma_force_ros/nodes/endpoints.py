@@ -189,21 +189,35 @@ class LoopEndpoints:
         self._publishers.append(publisher)
         return publisher
 
-    def matched(self, consumers: Iterable[str] = ()) -> bool:
+    def matched(self) -> bool:
         """Whether every publisher made here is matched with every subscription the graph
-        shows on its topic, and each topic in ``consumers`` has at least one.
+        shows on its topic, among them a reliable one of each node of this graph that takes
+        the topic as a loop input (`puma_force_ros.graph.consumers`).
 
         The loop's topics keep no history: a node publishes its first tick only once this
         holds, so no reader that exists then misses it.
         """
         node = self._node
-        needed = set(consumers)
         for publisher in self._publishers:
-            matched = publisher.get_subscription_count()
             topic = publisher.topic_name
-            if matched < node.count_subscribers(topic) or (topic in needed and matched < 1):
+            if publisher.get_subscription_count() < node.count_subscribers(topic):
+                return False
+            if not self._consumers_present(topic):
                 return False
         return True
+
+    def _consumers_present(self, topic: str) -> bool:
+        try:
+            needed = graph.consumers(topic)
+        except KeyError:
+            return True  # not a graph topic
+        if not needed:
+            return True
+        namespace = self._node.get_namespace()
+        present = {_fqn(i.node_namespace, i.node_name)
+                   for i in self._node.get_subscriptions_info_by_topic(topic)
+                   if i.qos_profile.reliability == ReliabilityPolicy.RELIABLE}
+        return all(_fqn(namespace, name) in present for name in needed)
 
     def sources_known(self, topics: Iterable[str]) -> bool:
         """Whether each topic shows a publisher of the node expected to publish it."""

@@ -83,7 +83,7 @@ class FtSensorNode(Node):
         self.health = Health(self, 'ft_sensor', self._health_values)
 
     def _open_when_matched(self) -> None:
-        if not (self.endpoints.matched(['/ft_sensor/wrench'])
+        if not (self.endpoints.matched()
                 and self.endpoints.sources_known(['/contact/wrench'])):
             return
         self._gate.cancel()

@@ -204,7 +204,10 @@ class PlantNode(Node):
         infos = self.get_subscriptions_info_by_topic('/clock')
         reliable = [i for i in infos if i.qos_profile.reliability == ReliabilityPolicy.RELIABLE]
         matched = self.clock_publisher.get_subscription_count()
-        return len(reliable) >= 1 + extra and matched >= len(infos)
+        if len(reliable) < 1 + extra or matched < len(infos):
+            return False
+        # each loop consumer's own subscription (ft_sensor, trajectory, controller) present
+        return self.endpoints.matched()
 
     def _start_when_matched(self) -> None:
         if self.started or not self.graph_ready():

@@ -81,8 +81,7 @@ class TrajectoryNode(Node):
         self.health = Health(self, 'trajectory', self._health_values)
 
     def _open_when_matched(self) -> None:
-        topics = ('/reference/trajectory', '/reference/wrench')
-        if not (self.endpoints.matched(topics) and self.endpoints.sources_known(['/clock'])):
+        if not (self.endpoints.matched() and self.endpoints.sources_known(['/clock'])):
             return
         self._gate.cancel()
         (self.subscription,) = self.endpoints.inputs([(Clock, '/clock', self.on_clock)])
