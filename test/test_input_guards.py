@@ -292,13 +292,16 @@ def test_bad_messages_through_real_subscriptions(ros_context: Any, executor: Any
     node = FtSensorNode(context=ros_context, parameter_overrides=_params('ft_sensor'))
     import rclpy
 
-    # named as the graph's publisher of /contact/wrench: only the plant's messages count
+    # named as the graph's publisher of /contact/wrench (only the plant's messages count) and
+    # its consumer of /ft_sensor/wrench (the sensor publishes once the controller listens)
     driver = rclpy.create_node('plant', context=ros_context)
+    listener = rclpy.create_node('controller', context=ros_context)
     out: list[Any] = []
-    driver.create_subscription(WrenchStamped, '/ft_sensor/wrench', out.append, LOOP_QOS)
+    listener.create_subscription(WrenchStamped, '/ft_sensor/wrench', out.append, LOOP_QOS)
     pub = driver.create_publisher(WrenchStamped, '/contact/wrench', LOOP_QOS)
     executor.add_node(node)
     executor.add_node(driver)
+    executor.add_node(listener)
     spin_until(executor, lambda: pub.get_subscription_count() >= 1, 20.0)
     good = [conv.wrench_msg(conv.tick_ns(k, TE), np.full(3, float(k))) for k in (0, 1, 3)]
     bad = []

@@ -39,8 +39,10 @@ def overrides(values: dict[str, Any]) -> list[Any]:
 class Driver:
     """Publishes to and records from the node under test.
 
-    A loop input is accepted only from the node the graph names as its publisher, so each
-    topic is published by a node of that name (``nodes``: the listener and those).
+    A loop input is accepted only from the node the graph names as its publisher, and a node
+    publishes only once the nodes that take its outputs as loop inputs subscribe, so each
+    topic is published, and each loop output listened to, by a node of that name (``nodes``:
+    the listener and those).
     """
 
     def __init__(self, context: Any) -> None:
@@ -59,22 +61,38 @@ class Driver:
         # /diagnostics is volatile: a transient-local reader would not match it
         qos = _diagnostics_reader_qos() if topic == '/diagnostics' else LOOP_QOS
         self.received[topic] = []
-        self.node.create_subscription(msg_type, topic, self.received[topic].append, qos)
+        self._named(_consumer(topic)).create_subscription(
+            msg_type, topic, self.received[topic].append, qos)
         return self.received[topic]
 
-    def talk(self, topic: str, msg_type: type) -> Any:
+    def _named(self, name: str | None) -> Any:
         import rclpy
 
-        from puma_force_ros import graph
-        from puma_force_ros.nodes.endpoints import LOOP_QOS
-
-        name = graph.topic(topic).publisher
+        if name is None:
+            return self.node
         if name not in self._talkers:
             self._talkers[name] = rclpy.create_node(name, context=self._context)
             self.nodes.append(self._talkers[name])
-        talker = self._talkers[name]
+        return self._talkers[name]
+
+    def talk(self, topic: str, msg_type: type) -> Any:
+        from puma_force_ros import graph
+        from puma_force_ros.nodes.endpoints import LOOP_QOS
+
+        talker = self._named(graph.topic(topic).publisher)
         self.publishers[topic] = talker.create_publisher(msg_type, topic, LOOP_QOS)
         return self.publishers[topic]
+
+
+def _consumer(topic: str) -> str | None:
+    """The graph node taking ``topic`` as a loop input, if any."""
+    from puma_force_ros import graph
+
+    try:
+        names = graph.consumers(topic)
+    except KeyError:
+        return None
+    return names[0] if names else None
 
 
 def _diagnostics_reader_qos() -> Any:
