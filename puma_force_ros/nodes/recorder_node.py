@@ -6,8 +6,8 @@ Subscribes (raw CDR bytes, never deserialized) to every topic whose name matches
 ``topics`` regular expressions (``re.fullmatch``): at start-up to the matching topics of the
 graph's contract (``conversions.TOPICS``, so that it is ready before the graph ticks), and to
 any other matching topic discovered every ``discovery_period_s`` [s] of wall time. QoS:
-reliable / keep-last 1000 (best effort when every publisher seen offers only that, transient
-local when every publisher seen offers that).
+reliable / volatile / keep-last 1000 (best effort when every publisher seen offers only that,
+transient local when every publisher seen offers that).
 ``/rosout`` and ``/parameter_events`` are recorded only when a pattern is exactly their name.
 
 What is written (see `puma_force_ros.io.mcap_log.McapLogWriter`):
@@ -18,8 +18,9 @@ What is written (see `puma_force_ros.io.mcap_log.McapLogWriter`):
   int32 sec and uint32 nanosec right after the 4-byte encapsulation header), else the
   receive time (e.g. the ``Float64MultiArray`` commands);
 - per topic: the channel metadata ``offered_qos_profiles`` (of the publishers seen when it
-  was subscribed; for a contract topic subscribed before its publisher appeared, the graph's
-  reliable keep-last-1000 profile) and ``topic_type_hash``;
+  was subscribed, or, for a topic subscribed before its publisher appeared, of those the graph
+  shows when its first message arrives; the graph's reliable volatile keep-last-1000 profile
+  for a topic that never had one) and ``topic_type_hash``;
 - ``/tf`` and ``/tf_static`` (tf2_msgs/TFMessage, for 3D viewers) derived from each recorded
   ``/joint_states`` (`puma_force_ros.io.view_log.JointStateTf`), when ``/tf`` matches
   ``topics``: nothing publishes TF live;
@@ -141,13 +142,14 @@ def _check_patterns(values: Mapping[str, Any]) -> None:
 class _Topic:
     """A recorded topic: its subscription, stamp reader and message count."""
 
-    __slots__ = ('count', 'name', 'stamp', 'subscription', 'type_name')
+    __slots__ = ('count', 'name', 'registered', 'stamp', 'subscription', 'type_name')
 
     def __init__(self, name: str, type_name: str) -> None:
         self.name = name
         self.type_name = type_name
         self.stamp = stamp_reader(type_name)
         self.count = 0
+        self.registered = False  # its channel (with the offered QoS) is in the log
         self.subscription: Any = None
 
 
@@ -275,9 +277,10 @@ class RecorderNode(Node):
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=PUBLISHER_DEPTH,
                          reliability=reliability, durability=durability)
         msg_type = message_class(type_name)
-        offered_yaml = qos_yaml(offered) if offered else qos_yaml({'depth': PUBLISHER_DEPTH})
-        self._log.add_topic(topic, type_name, offered_yaml)
         entry = _Topic(topic, type_name)
+        if offered:
+            self._register(entry, offered)
+        # else: registered with the profiles offered when its first message arrives
         entry.subscription = self.create_subscription(
             msg_type, topic, self._callback(entry), qos, raw=True)
         self._topics[topic] = entry
@@ -290,7 +293,18 @@ class RecorderNode(Node):
 
         return on_message
 
+    def _register(self, entry: _Topic, offered: list[Any] | None = None) -> None:
+        """Add the topic's channel with the QoS profiles its publishers offer now (the
+        graph's loop profile when none is known, e.g. a topic that never had a message)."""
+        if offered is None:
+            offered = [i.qos_profile for i in self.get_publishers_info_by_topic(entry.name)]
+        offered_yaml = qos_yaml(offered) if offered else qos_yaml({'depth': PUBLISHER_DEPTH})
+        self._log.add_topic(entry.name, entry.type_name, offered_yaml)
+        entry.registered = True
+
     def _write(self, entry: _Topic, data: bytes, info: Any) -> None:
+        if not entry.registered:
+            self._register(entry)
         received = info['received_timestamp'] or time.time_ns()
         stamp = entry.stamp(data) if entry.stamp is not None else None
         self._log.write(entry.name, data, received, received if stamp is None else stamp)
@@ -333,6 +347,9 @@ class RecorderNode(Node):
                 self._drain(entry, None)
             except Exception:  # noqa: BLE001 - a shut-down context refuses takes; keep closing
                 break
+        for entry in self._topics.values():
+            if not entry.registered:
+                self._register(entry, [])
         self._closed = True
         self._log.close()
         total = sum(self.counts.values())
