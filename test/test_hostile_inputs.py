@@ -257,3 +257,43 @@ def test_a_late_joiner_gets_no_message_of_an_earlier_run(
     spin_until(executor, lambda: late.count_publishers('/joint_states') >= 1, 10.0)
     spin_for(executor, 1.0)  # anything of the earlier run would arrive now
     assert {topic: len(m) for topic, m in got.items() if m} == {}
+
+
+def test_a_best_effort_sensor_stream_is_taken_through_the_qos_override(
+    ros_context: Any, executor: Any
+) -> None:
+    """A best-effort publisher (a sensor driver's sensor-data QoS) matches only once the
+    subscription's reliability is overridden by ROS 2's QoS-overriding parameter."""
+    from geometry_msgs.msg import WrenchStamped
+    import rclpy
+    from rclpy.parameter import Parameter
+    from rclpy.qos import qos_profile_sensor_data
+
+    from puma_force_ros.nodes import conversions as conv
+    from puma_force_ros.nodes.endpoints import LOOP_QOS
+    from puma_force_ros.nodes.ft_sensor_node import FtSensorNode
+
+    params = scenario_dicts(*SCENARIO)
+    name = 'qos_overrides./contact/wrench.subscription.reliability'
+    node = FtSensorNode(context=ros_context, parameter_overrides=[
+        *overrides(params['ft_sensor']), Parameter(name, value='best_effort')])
+    driver = rclpy.create_node('plant', context=ros_context)
+    listener = rclpy.create_node('controller', context=ros_context)
+    out: list[Any] = []
+    listener.create_subscription(WrenchStamped, '/ft_sensor/wrench', out.append, LOOP_QOS)
+    pub = driver.create_publisher(WrenchStamped, '/contact/wrench', qos_profile_sensor_data)
+    for n in (node, driver, listener):
+        executor.add_node(n)
+    spin_until(executor, lambda: pub.get_subscription_count() >= 1, 20.0)
+    assert node.get_parameter(name).value == 'best_effort'
+    te = params['ft_sensor']['control_period_s']
+    k = 0
+
+    def measured() -> bool:
+        nonlocal k
+        pub.publish(conv.wrench_msg(conv.tick_ns(k, te), np.array([1.0, 0.0, 0.0])))
+        k += 1
+        return len(out) >= 1
+
+    spin_until(executor, measured, 10.0)
+    assert node.endpoints.incompatible_qos == 0

@@ -27,10 +27,12 @@ from rclpy.publisher import Publisher
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
+    QoSPolicyKind,
     QoSProfile,
     ReliabilityPolicy,
     qos_policy_name_from_kind,
 )
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.subscription import Subscription
 from rclpy.time_source import TimeSource
 
@@ -61,6 +63,13 @@ LOOP_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
+
+#: The policies of each loop subscription a user may override at start-up, ROS 2's
+#: QoS-overriding parameters: ``qos_overrides.<topic>.subscription.reliability`` (and
+#: ``depth``), e.g. ``best_effort`` to take a best-effort sensor-data stream (lockstep needs
+#: reliable delivery: a lost message stalls it). Read-only, set by parameter file or ``-p``.
+QOS_OVERRIDES = QoSOverridingOptions(
+    policy_kinds=(QoSPolicyKind.RELIABILITY, QoSPolicyKind.DEPTH))
 
 #: Node name of a graph endpoint whose node is not yet known (rmw_dds_common's graph cache).
 _UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
@@ -233,10 +242,14 @@ class LoopEndpoints:
                 f'a publisher on {topic} offers a QoS incompatible with this subscription '
                 f'(last incompatible policy: {policy}); its messages do not arrive.')
 
+        # a copy: rclpy writes the overridden policies into the profile it is given
+        qos = QoSProfile(history=qos.history, depth=qos.depth, reliability=qos.reliability,
+                         durability=qos.durability)
         return self._node.create_subscription(
             msg_type, topic, callback, qos,
             event_callbacks=SubscriptionEventCallbacks(
-                incompatible_qos=incompatible, use_default_callbacks=False))
+                incompatible_qos=incompatible, use_default_callbacks=False),
+            qos_overriding_options=QOS_OVERRIDES)
 
     def inputs(self, specs: Iterable[tuple[type, str, Callable[[Any], None]]]
                ) -> list[Subscription]:
