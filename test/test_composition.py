@@ -131,8 +131,8 @@ def _missing(snap: dict[str, Any]) -> list[str]:
         return missing
     for spec in graph.TOPIC_SPECS:
         owner = f'/{spec.publisher}'
-        if owner in snap and spec.ros_name not in {t for t, _ in snap[owner]['pub']}:
-            missing.append(f'{owner} publishing {spec.ros_name}')
+        if owner in snap and spec.full_name not in {t for t, _ in snap[owner]['pub']}:
+            missing.append(f'{owner} publishing {spec.full_name}')
     inputs = {'/trajectory': {'/clock'}, '/ft_sensor': {'/contact/wrench'},
               '/controller': {'/joint_states', '/ft_sensor/wrench', '/reference/trajectory',
                               '/reference/wrench'},

@@ -9,8 +9,10 @@ before the graph ticks), and to any other matching topic discovered every
 ``discovery_period_s`` [s] of wall time. In a namespace only topics under it are recorded
 (under their fully-qualified names, as rosbag2 does; the ``scenario`` record states the
 namespace); the derived ``/tf`` and ``/tf_static`` keep tf2's global names. QoS:
-reliable / keep-last 1000 (best effort when every publisher seen offers only that, transient
-local when every publisher seen offers that).
+reliable / volatile / keep-last 1000 (best effort when every publisher seen offers only
+that, transient local when every publisher seen offers that, or when the graph declares
+the topic latched, e.g. ``robot_description``, so that its one message is recorded even
+when it was published before the recorder matched).
 ``/rosout`` and ``/parameter_events`` are recorded only when a pattern is exactly their name.
 
 What is written (see `puma_force_ros.io.mcap_log.McapLogWriter`):
@@ -21,8 +23,9 @@ What is written (see `puma_force_ros.io.mcap_log.McapLogWriter`):
   int32 sec and uint32 nanosec right after the 4-byte encapsulation header), else the
   receive time (e.g. the ``Float64MultiArray`` commands);
 - per topic: the channel metadata ``offered_qos_profiles`` (of the publishers seen when it
-  was subscribed; for a contract topic subscribed before its publisher appeared, the graph's
-  reliable keep-last-1000 profile) and ``topic_type_hash``;
+  was subscribed, or, for a topic subscribed before its publisher appeared, of those the graph
+  shows when its first message arrives; the graph's reliable volatile keep-last-1000 profile
+  for a topic that never had one) and ``topic_type_hash``;
 - ``/tf`` and ``/tf_static`` (tf2_msgs/TFMessage, for 3D viewers) derived from each recorded
   ``/joint_states`` (`puma_force_ros.io.view_log.JointStateTf`), when ``/tf`` matches
   ``topics``: nothing publishes TF live;
@@ -150,7 +153,8 @@ def _check_patterns(values: Mapping[str, Any]) -> None:
 class _Topic:
     """A recorded topic: its subscription, stamp reader and message count."""
 
-    __slots__ = ('count', 'last_received_ns', 'name', 'stamp', 'subscription', 'type_name')
+    __slots__ = ('count', 'last_received_ns', 'name', 'registered', 'stamp', 'subscription',
+                 'type_name')
 
     def __init__(self, name: str, type_name: str) -> None:
         self.name = name
@@ -158,6 +162,7 @@ class _Topic:
         self.stamp = stamp_reader(type_name)
         self.count = 0
         self.last_received_ns = 0
+        self.registered = False  # its channel (with the offered QoS) is in the log
         self.subscription: Any = None
 
 
@@ -296,16 +301,26 @@ class RecorderNode(Node):
         durability = DurabilityPolicy.VOLATILE
         if offered and all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered):
             durability = DurabilityPolicy.TRANSIENT_LOCAL
+        elif not offered and self._latched(topic):
+            durability = DurabilityPolicy.TRANSIENT_LOCAL
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=PUBLISHER_DEPTH,
                          reliability=reliability, durability=durability)
         msg_type = message_class(type_name)
-        offered_yaml = qos_yaml(offered) if offered else qos_yaml({'depth': PUBLISHER_DEPTH})
-        self._log.add_topic(topic, type_name, offered_yaml)
         entry = _Topic(topic, type_name)
+        if offered:
+            self._register(entry, offered)
+        # else: registered with the profiles offered when its first message arrives
         entry.subscription = self.create_subscription(
             msg_type, topic, self._callback(entry), qos, raw=True)
         self._topics[topic] = entry
         self.get_logger().debug(f'Recording {topic} ({type_name})')
+
+    def _latched(self, topic: str) -> bool:
+        """Whether the graph declares ``topic`` (a name of this node's namespace) latched."""
+        from puma_force_ros import graph
+
+        return any(graph.resolve(t.name, self.get_namespace()) == topic and t.qos == 'latched'
+                   for t in graph.TOPIC_SPECS)
 
     def _callback(self, entry: _Topic) -> Callable[[bytes], None]:
         # One argument, no message info: rclpy 9.1.2's EventsExecutor fails ('SystemError:
@@ -317,6 +332,15 @@ class RecorderNode(Node):
             self._drain(entry, DRAIN_BATCH)
 
         return on_message
+
+    def _register(self, entry: _Topic, offered: list[Any] | None = None) -> None:
+        """Add the topic's channel with the QoS profiles its publishers offer now (the
+        graph's loop profile when none is known, e.g. a topic that never had a message)."""
+        if offered is None:
+            offered = [i.qos_profile for i in self.get_publishers_info_by_topic(entry.name)]
+        offered_yaml = qos_yaml(offered) if offered else qos_yaml({'depth': PUBLISHER_DEPTH})
+        self._log.add_topic(entry.name, entry.type_name, offered_yaml)
+        entry.registered = True
 
     def _write(self, entry: _Topic, data: bytes, info: Any) -> None:
         if self._closed:
@@ -343,6 +367,8 @@ class RecorderNode(Node):
         self._log.abandon()
 
     def _write_message(self, entry: _Topic, data: bytes, info: Any) -> None:
+        if not entry.registered:
+            self._register(entry)
         received = (info['received_timestamp'] if info is not None else 0) or time.time_ns()
         # Never before the previous message of the topic: a callback's message is stamped at
         # the callback, after the receive times of the messages drained behind it, and the
@@ -395,6 +421,9 @@ class RecorderNode(Node):
                 break
         if self._closed:  # the drain failed to write
             return
+        for entry in self._topics.values():
+            if not entry.registered:
+                self._register(entry, [])
         self._closed = True
         try:
             self._log.close()
