@@ -317,6 +317,19 @@ def test_runs_started_in_the_same_second_keep_their_own_files(
         assert _metrics(mcap)['ticks'] == round(float(d) / 0.005)
 
 
+def _clock_messages_on_disk(path: Path) -> int:
+    """How many /clock messages the complete chunks of a file being written hold."""
+    if not path.is_file():
+        return 0
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore', RuntimeWarning)
+            with McapLogReader(path) as log:
+                return log.message_counts().get('/clock', 0)
+    except Exception:  # noqa: BLE001 - not even a header yet
+        return 0
+
+
 @pytest.mark.ros
 @pytest.mark.slow
 def test_restarted_recorder_writes_parts_read_as_one_run(
@@ -333,7 +346,11 @@ def test_restarted_recorder_writes_parts_read_as_one_run(
                   '1e9'])
     run.wait_for('graph matched', 90.0)
     first = run.pids['recorder']
-    time.sleep(0.5)  # let the first part hold some ticks  # noqa: ASYNC251
+    # Kill it once the first part holds some ticks on disk (it flushes every second).
+    deadline = time.monotonic() + 30.0
+    while _clock_messages_on_disk(mcap) == 0:
+        assert time.monotonic() < deadline, 'part 1 never held a tick'
+        time.sleep(0.1)  # polling a file, not waiting on the graph  # noqa: ASYNC251
     os.kill(first, signal.SIGKILL)
     run.wait_for(r'recorder \(pid \d+\) exited with signal SIGKILL; restart 1 of 1', 30.0)
     run.wait(120.0)

@@ -44,7 +44,7 @@ from puma_force_ros import graph
 from puma_force_ros.core.model import Puma3Arm
 from puma_force_ros.core.scenario import Scenario, build_scenario
 from puma_force_ros.core.simulator import SIGNALS, SimulationResult
-from puma_force_ros.errors import ConfigurationError, LogFileError
+from puma_force_ros.errors import ConfigurationError, LogFileError, MessageRejectedError
 from puma_force_ros.io.mcap_log import McapLogReader, McapLogWriter, library_version
 from puma_force_ros.io.msgdefs import message_definition, normalize_type_name
 from puma_force_ros.io.qos import qos_yaml
@@ -347,6 +347,7 @@ def read_run(path: str | os.PathLike[str]) -> SimulationResult:
         decoders = {t: _decoder(reader.topics()[t]) for t in present}
         by_tick: dict[str, dict[int, Any]] = {names[t]: {} for t in present}
         commands: list[dict[str, np.ndarray]] = []
+        labelled: dict[int, dict[str, np.ndarray]] = {}
         skipped: dict[str, int] = {}
         first_problem = ''
         for raw in reader.messages(present):
@@ -354,8 +355,14 @@ def read_run(path: str | os.PathLike[str]) -> SimulationResult:
             try:
                 msg = decoders[raw.topic](raw.data)
                 if topic == _COMMAND:
-                    # No stamp: the k-th valid command answers tick k (lockstep order).
-                    commands.append(decode.decode_signals(topic, msg))
+                    # No stamp: the tick its layout label names ('joints@k'); a log of an
+                    # older version has no label, and there the k-th valid command answers
+                    # tick k (lockstep order).
+                    values = decode.decode_signals(topic, msg)
+                    try:
+                        labelled[decode.command_tick_of(msg)] = values
+                    except MessageRejectedError:
+                        commands.append(values)
                     continue
                 if topic == '/clock':
                     k = tick_index(decode.clock_ns(msg), te)
@@ -376,7 +383,7 @@ def read_run(path: str | os.PathLike[str]) -> SimulationResult:
             f'Log {path}: skipped {total} invalid message(s) ({counts}); the first: '
             f'{first_problem}.', RuntimeWarning, stacklevel=2)
     if _COMMAND in by_tick:
-        by_tick[_COMMAND] = dict(enumerate(commands))
+        by_tick[_COMMAND] = labelled if labelled else dict(enumerate(commands))
     return _result(scenario, by_tick, str(path))
 
 
