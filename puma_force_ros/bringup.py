@@ -62,11 +62,10 @@ from puma_force_ros.launch.monitor import RunMonitor
 from puma_force_ros.launch.plan import RESTARTABLE, START_ORDER, build_overrides
 from puma_force_ros.launch.run import EXIT_NODE_FAILED, EXIT_OK, EXIT_USAGE, Launcher
 from puma_force_ros.launch.verdict import HealthLimits
-from puma_force_ros.parameters import list_scenarios
 
 # The same default job as simulate (the in-plane robust circle with tuned gains, where the
 # method works); the paper-faithful circle is --scenario tilted_circle_robust.
-from puma_force_ros.simulate import DEFAULT_SCENARIO
+from puma_force_ros.simulate import DEFAULT_SCENARIO, print_scenarios
 
 __all__ = [
     'EXIT_NODE_FAILED',
@@ -194,14 +193,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the process exit status."""
     args = _parser().parse_args(argv)
     if args.list:
-        try:
-            names = list_scenarios()
-        except PumaForceError as exc:
-            print(f'error: {exc}', file=sys.stderr)
-            return 2
-        for name in names:
-            print(name)
-        return EXIT_OK
+        return print_scenarios()
     problem = security_problem(os.environ)
     if problem is not None:
         print(f'error: {problem}', file=sys.stderr)

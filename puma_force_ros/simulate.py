@@ -150,18 +150,23 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def print_scenarios() -> int:
+    """Print the shipped scenario names (``--list`` of simulate and bringup); exit status."""
+    try:
+        names = list_scenarios()
+    except PumaForceError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 2
+    for name in names:
+        print(name)
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the process exit status."""
     args = _parser().parse_args(argv)
     if args.list:
-        try:
-            names = list_scenarios()
-        except PumaForceError as exc:
-            print(f'error: {exc}', file=sys.stderr)
-            return 2
-        for name in names:
-            print(name)
-        return 0
+        return print_scenarios()
     kinds = ['classical', 'neural'] if args.compare else [args.controller]
     show = not args.no_progress and sys.stderr.isatty()
     try:

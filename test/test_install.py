@@ -40,8 +40,10 @@ def prefix(tmp_path_factory: pytest.TempPathFactory) -> Path:
                     str(source)], check=True, cwd=root, timeout=90)
     (wheel,) = wheels.glob('puma_force_ros-*.whl')
     target = root / 'prefix'
-    subprocess.run([*pip, 'install', '--no-deps', '--prefix', str(target), str(wheel)],
-                   check=True, cwd=root, timeout=90)
+    # --ignore-installed: the editable install of the test environment (or an egg-info on
+    # PYTHONPATH) must not make pip skip the fresh prefix.
+    subprocess.run([*pip, 'install', '--no-deps', '--ignore-installed', '--prefix', str(target),
+                    str(wheel)], check=True, cwd=root, timeout=90)
     return target
 
 

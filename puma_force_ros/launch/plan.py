@@ -23,6 +23,7 @@ import yaml
 
 from puma_force_ros import graph
 from puma_force_ros.errors import ConfigurationError
+from puma_force_ros.overrides import parse_override
 from puma_force_ros.parameters import (
     NODE_NAMES,
     SCHEMA,
@@ -102,24 +103,6 @@ def unique_stem(scenario_name: str, kind: str) -> str:
     return f'{stamp}_{scenario_name}_{kind}_{os.getpid()}-{secrets.token_hex(2)}'
 
 
-def _parse_param(text: str) -> tuple[str | None, str, Any]:
-    """``[node:]name=value`` -> (node or None, name, YAML-parsed value)."""
-    if '=' not in text:
-        raise ConfigurationError(f'--param {text!r} must look like [node:]name=value.')
-    key, raw = text.split('=', 1)
-    node, _, name = key.rpartition(':')
-    try:
-        value = yaml.safe_load(raw) if raw.strip() else ''
-    except yaml.YAMLError as exc:
-        raise ConfigurationError(f'--param {text!r}: {raw!r} is not a YAML value.') from exc
-    node = node.strip() or None
-    if node is not None and node not in NODE_NAMES:
-        raise ConfigurationError(
-            f'--param {text!r} names unknown node {node!r}; known nodes: {list(NODE_NAMES)}.'
-        )
-    return node, name.strip(), value
-
-
 def build_overrides(
     base: Mapping[str, Mapping[str, Any]],
     *,
@@ -145,7 +128,7 @@ def build_overrides(
     if mode is not None:
         chosen['plant']['mode'] = mode
     for text in params:
-        node, name, value = _parse_param(text)
+        node, name, value = parse_override(text)
         if node is None:
             if name in shared_names:
                 targets = list(NODE_NAMES)
