@@ -12,6 +12,8 @@
     control_period_s: 0.005
     # Length of the run in simulated time [s]. Range [0, 1000000].
     duration_s: 8.0
+    # Start: a node publishes its first tick only once the recorder's subscription of each of its per-tick topics is present (the loop keeps no history; bringup sets it when it records).
+    wait_for_recorder: false
     # Surface geometry. One of ['plane', 'sine'].
     environment.surface: 'plane'
     # A point X_e of the plane [m].

@@ -38,6 +38,7 @@ __all__ = [
     'TopicSpec',
     'carrier',
     'consumers',
+    'topic_in',
     'controller_signals',
     'loop_inputs',
     'node',
@@ -260,6 +261,23 @@ LOOP_INPUTS: dict[str, tuple[str, ...]] = {
 def loop_inputs(node_name: str) -> tuple[TopicSpec, ...]:
     """The `TopicSpec` of each loop input of a node (none for a node outside the loop)."""
     return tuple(topic(name) for name in LOOP_INPUTS.get(node_name, ()))
+
+
+def topic_in(name: str, namespace: str = '/') -> TopicSpec:
+    """The `TopicSpec` of a topic named as a node in ``namespace`` sees it (fully qualified,
+    e.g. '/robot1/joint_states'), or relative, or as `ros_name` gives it.
+
+    Raises
+    ------
+    KeyError
+        If the graph has no such topic.
+    """
+    if name in _BY_NAME:
+        return _BY_NAME[name]
+    for spec in TOPIC_SPECS:
+        if resolve(spec.name, namespace) == name:
+            return spec
+    return topic(name)  # raises the KeyError that names the topic
 
 
 def consumers(name: str) -> tuple[str, ...]:

@@ -178,6 +178,10 @@ _SHARED_SPECS = (
     _p('scenario_name', 'custom', 'Name of the scenario this run executes.'),
     _p('control_period_s', 0.005, 'Control period T_e [s].', low=1e-4, high=0.1),
     _p('duration_s', 8.0, 'Length of the run in simulated time [s].', low=0.0, high=1e6),
+    _p('wait_for_recorder', False,
+       "Start: a node publishes its first tick only once the recorder's subscription of each "
+       'of its per-tick topics is present (the loop keeps no history; bringup sets it when '
+       'it records).'),
     _p('environment.surface', 'plane', 'Surface geometry.', choices=('plane', 'sine')),
     _p('environment.plane.point_m', [0.45, 0.04, 0.45], 'A point X_e of the plane [m].',
        length=3),

@@ -233,13 +233,17 @@ def test_topic_pub_with_default_flags_reaches_the_plant(live: Graph) -> None:
                     '/effort_controller/commands', 'std_msgs/msg/Float64MultiArray',
                     '{data: [0.0, 0.0]}', timeout_s=30)
     assert pub.returncode == 0, pub.stderr
+    def refused(health: dict[str, Any]) -> int:
+        # a malformed command is rejected by content, a foreign one by its source
+        return int(health.get('rejected_total', 0)) + int(health.get('foreign', 0))
+
     deadline = time.monotonic() + 15
     after: dict[str, Any] = before
     while time.monotonic() < deadline:
         after = _plant_health(live)
-        if int(after.get('rejected_total', 0)) > int(before.get('rejected_total', 0)):
+        if refused(after) > refused(before):
             break
-    assert int(after.get('rejected_total', 0)) > int(before.get('rejected_total', 0)), after
+    assert refused(after) > refused(before), after
     assert live.process.poll() is None  # the run goes on
 
 

@@ -226,6 +226,11 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
         raise ConfigurationError(f'cannot create the run folder {str(run_dir)!r}: '
                                  f'{exc.strerror}.') from exc
     for n in NODE_NAMES:
+        # Only a recorder of every topic is waited for (one with narrower patterns never
+        # subscribes some topics, so nobody would start).
+        overrides[n]['wait_for_recorder'] = (
+            'recorder' in nodes and list(parameters['recorder']['topics']) == ['.*'])
+    for n in NODE_NAMES:
         # The view reads sim time from the stamps it draws: no /clock subscription to serve.
         if n not in ('plant', 'visualization'):
             overrides[n]['use_sim_time'] = True

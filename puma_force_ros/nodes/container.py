@@ -8,8 +8,10 @@ own rclpy node, built by the same class as its own process would build (the node
 `puma_force_ros.graph.NODES`), so node names, parameters (the same files: a parameter file's
 section is picked by node name), topics and services are unchanged and the ros2 command line
 sees the same graph; only the hops between nodes stay inside one process (one DDS
-participant). The executor is rclpy's EventsExecutor unless ``PUMA_FORCE_ROS_EXECUTOR``
-says otherwise (`puma_force_ros.nodes.runtime.make_executor`).
+participant). The executor is rclpy's SingleThreadedExecutor unless
+``PUMA_FORCE_ROS_EXECUTOR=events`` says otherwise (`puma_force_ros.nodes.runtime.make_executor`):
+the EventsExecutor of rclpy 9.1.2 fails ('SystemError: null argument to internal routine') on
+subscription callbacks that take the message info, which the loop's source check needs.
 
 The process ends like the plant's: with its status once the scenario is complete (0) or
 the plant stopped (diverged: 1), after a short drain so the recorder takes the last
@@ -85,7 +87,7 @@ def main(args: list[str] | None = None) -> int:
         parser.error(f'--nodes: unknown {unknown}; choose from {list(COMPOSABLE)}.')
     names = [n for n in COMPOSABLE if n in wanted]  # creation order: recorder first
     return run_nodes(_factories(names), [argv[0], *argv[ros_start:]],
-                     done=_plant_done(names), drain_s=DRAIN_S, executor_kind='events')
+                     done=_plant_done(names), drain_s=DRAIN_S, executor_kind='single')
 
 
 if __name__ == '__main__':

@@ -107,7 +107,7 @@ class SourceCheck:
         """The fully qualified name of the node whose messages on ``topic`` are accepted."""
         spec = self._expected.get(topic)
         if spec is None:
-            spec = _fqn(self._namespace, graph.topic(topic).publisher)
+            spec = _fqn(self._namespace, graph.topic_in(topic, self._namespace).publisher)
             self._expected[topic] = spec
             self._verdicts[topic] = {}
         return spec
@@ -217,9 +217,12 @@ class LoopEndpoints:
 
     def _consumers_present(self, topic: str) -> bool:
         try:
-            needed = graph.consumers(topic)
+            spec = graph.topic_in(topic, self._node.get_namespace())
         except KeyError:
             return True  # not a graph topic
+        needed = graph.consumers(spec.name)
+        if self._wait_for_recorder() and spec.per_tick:
+            needed = (*needed, 'recorder')  # no history: it must be there for the first tick
         if not needed:
             return True
         namespace = self._node.get_namespace()
@@ -227,6 +230,11 @@ class LoopEndpoints:
                    for i in self._node.get_subscriptions_info_by_topic(topic)
                    if i.qos_profile.reliability == ReliabilityPolicy.RELIABLE}
         return all(_fqn(namespace, name) in present for name in needed)
+
+    def _wait_for_recorder(self) -> bool:
+        node = self._node
+        return bool(node.has_parameter('wait_for_recorder')
+                    and node.get_parameter('wait_for_recorder').value)
 
     def sources_known(self, topics: Iterable[str]) -> bool:
         """Whether each topic shows a publisher of the node expected to publish it."""

@@ -84,7 +84,7 @@ class FtSensorNode(Node):
 
     def _open_when_matched(self) -> None:
         if not (self.endpoints.matched()
-                and self.endpoints.sources_known(['/contact/wrench'])):
+                and self.endpoints.sources_known(['contact/wrench'])):
             return
         self._gate.cancel()
         (self.subscription,) = self.endpoints.inputs(
