@@ -24,7 +24,7 @@ other tools (``.mcap`` storage directly; ``.db3`` or compressed bags through ``r
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 import glob
 import heapq
 import importlib.metadata
@@ -634,6 +634,14 @@ def run_parts(path: str | os.PathLike[str]) -> list[str]:
     return parts or [text]
 
 
+
+def _merged(sources: Sequence[Any], method: str) -> dict[str, Any]:
+    """The union of ``source.<method>()`` over the files of a run, later files winning."""
+    merged: dict[str, Any] = {}
+    for source in sources:
+        merged.update(getattr(source, method)())
+    return merged
+
 class _PartsSource:
     """The part files of one run (`run_parts`), read as one log in log-time order."""
 
@@ -650,22 +658,13 @@ class _PartsSource:
         self.truncated = any(f.truncated for f in self._files)
 
     def topics(self) -> dict[str, str]:
-        merged: dict[str, str] = {}
-        for source in self._files:
-            merged.update(source.topics())
-        return merged
+        return _merged(self._files, 'topics')
 
     def channel_metadata(self) -> dict[str, dict[str, str]]:
-        merged: dict[str, dict[str, str]] = {}
-        for source in self._files:
-            merged.update(source.channel_metadata())
-        return merged
+        return _merged(self._files, 'channel_metadata')
 
     def metadata(self) -> dict[str, dict[str, str]]:
-        merged: dict[str, dict[str, str]] = {}
-        for source in self._files:
-            merged.update(source.metadata())
-        return merged
+        return _merged(self._files, 'metadata')
 
     def message_counts(self) -> dict[str, int]:
         counts: dict[str, int] = {}
@@ -757,15 +756,10 @@ class _BagDirSource:
         return {c.topic: c.msgtype for c in self._bag.connections}
 
     def channel_metadata(self) -> dict[str, dict[str, str]]:
-        merged: dict[str, dict[str, str]] = {}
-        for source in self._files:
-            merged.update(source.channel_metadata())
-        return merged
+        return _merged(self._files, 'channel_metadata')
 
     def metadata(self) -> dict[str, dict[str, str]]:
-        merged: dict[str, dict[str, str]] = {}
-        for source in self._files:
-            merged.update(source.metadata())
+        merged: dict[str, dict[str, str]] = _merged(self._files, 'metadata')
         # The bag's custom_data (rosbag2's BagMetadata), from its metadata.yaml.
         try:
             with open(os.path.join(self.path, 'metadata.yaml'), encoding='utf-8') as stream:
