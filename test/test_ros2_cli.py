@@ -111,10 +111,12 @@ def _plant_tick(g: Graph) -> int:
     return int(values.get('tick', 0))
 
 
-def _plant_health(g: Graph, timeout_s: float = 10.0) -> dict[str, str]:
+def _plant_health(g: Graph, timeout_s: float = 30.0) -> dict[str, str]:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
+        # every node publishes its own /diagnostics array: wait for the plant's one
         out = g.ros2('topic', 'echo', '--once', '--no-daemon', '--spin-time', '2',
+                     '--filter', "any(s.name == 'plant: health' for s in m.status)",
                      '/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', timeout_s=20).stdout
         doc = _first_message(out) if out.strip() else None
         for status in (doc or {}).get('status', []):
