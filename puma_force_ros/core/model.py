@@ -227,6 +227,19 @@ class ArmParameters:
             object.__setattr__(self, name, entries)
 
 
+
+def _jdot_qd_floats(c1: float, s1: float, rho: float, zeta: float, u: float, w: float,
+                    qd1: float, qd2: float, qd3: float) -> tuple[float, float, float]:
+    """Jdot(q) qd [m/s^2] from the wrist terms of `Puma3Arm._wrist` and the joint rates."""
+    qd23 = qd2 + qd3
+    rho_d = zeta * qd2 + w * qd3
+    zeta_d = -rho * qd2 - u * qd3
+    rho_dd = zeta_d * qd2 - u * qd23 * qd3
+    zeta_dd = -rho_d * qd2 - w * qd23 * qd3
+    ax = rho_dd - rho * qd1 * qd1
+    ay = 2.0 * rho_d * qd1 - _D23 * qd1 * qd1
+    return c1 * ax - s1 * ay, s1 * ax + c1 * ay, zeta_dd
+
 class Puma3Arm:
     """Closed-form kinematics and dynamics of the wrist-locked PUMA 560 (joints 1-3).
 
@@ -362,14 +375,7 @@ class Puma3Arm:
         q1, q2, q3 = _vec3(q, 'q')
         qd1, qd2, qd3 = _vec3(qd, 'qd')
         c1, s1, rho, zeta, u, w = self._wrist(q1, q2, q3)
-        qd23 = qd2 + qd3
-        rho_d = zeta * qd2 + w * qd3
-        zeta_d = -rho * qd2 - u * qd3
-        rho_dd = zeta_d * qd2 - u * qd23 * qd3
-        zeta_dd = -rho_d * qd2 - w * qd23 * qd3
-        ax = rho_dd - rho * qd1 * qd1
-        ay = 2.0 * rho_d * qd1 - _D23 * qd1 * qd1
-        return np.array((c1 * ax - s1 * ay, s1 * ax + c1 * ay, zeta_dd))
+        return np.array(_jdot_qd_floats(c1, s1, rho, zeta, u, w, qd1, qd2, qd3))
 
     def ikine(self, x: np.ndarray) -> np.ndarray:
         """Return the joint angles q (3,) [rad] that put the wrist centre at ``x``.
@@ -668,15 +674,9 @@ class Puma3Arm:
         qd1, qd2, qd3 = _vec3(qd, 'qd')
         x1, x2, x3 = _vec3(xdd, 'xdd')
         s2, c2, s3, c3, s23, c23, c1, s1, rho, zeta, u, w = self._trig(q1, q2, q3)
-        # a = xdd - Jdot qd, Jdot qd written as in `jdot_qd`
-        qd23 = qd2 + qd3
-        rho_d = zeta * qd2 + w * qd3
-        zeta_d = -rho * qd2 - u * qd3
-        rho_dd = zeta_d * qd2 - u * qd23 * qd3
-        zeta_dd = -rho_d * qd2 - w * qd23 * qd3
-        ax = rho_dd - rho * qd1 * qd1
-        ay = 2.0 * rho_d * qd1 - _D23 * qd1 * qd1
-        a1, a2, a3 = x1 - (c1 * ax - s1 * ay), x2 - (s1 * ax + c1 * ay), x3 - zeta_dd
+        # a = xdd - Jdot qd
+        j1, j2, j3 = _jdot_qd_floats(c1, s1, rho, zeta, u, w, qd1, qd2, qd3)
+        a1, a2, a3 = x1 - j1, x2 - j2, x3 - j3
         det2 = w * rho - zeta * u
         if rho == 0.0 or det2 == 0.0:
             raise SingularPoseError(

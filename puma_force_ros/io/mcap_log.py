@@ -642,18 +642,24 @@ def _merged(sources: Sequence[Any], method: str) -> dict[str, Any]:
         merged.update(getattr(source, method)())
     return merged
 
+
+def _open_all(source: Any, paths: Sequence[str]) -> None:
+    """Open every file of ``paths`` into ``source._files``; on any failure close what was
+    opened (``source.close()``) and re-raise."""
+    try:
+        for file_path in paths:
+            source._files.append(_FileSource(file_path))
+    except BaseException:
+        source.close()
+        raise
+
 class _PartsSource:
     """The part files of one run (`run_parts`), read as one log in log-time order."""
 
     def __init__(self, paths: list[str]) -> None:
         self.path = paths[0]
         self._files: list[_FileSource] = []
-        try:
-            for file_path in paths:
-                self._files.append(_FileSource(file_path))
-        except BaseException:
-            self.close()
-            raise
+        _open_all(self, paths)
         self.header = self._files[0].header
         self.truncated = any(f.truncated for f in self._files)
 
@@ -702,12 +708,7 @@ class _BagDirSource:
         if not compressed and paths and all(p.endswith('.mcap') for p in paths):
             # MCAP storage is read directly (no rosbags needed), which also keeps the
             # publish times rosbags drops.
-            try:
-                for file_path in paths:
-                    self._files.append(_FileSource(file_path))
-            except BaseException:
-                self.close()
-                raise
+            _open_all(self, paths)
             self.header = self._files[0].header
         else:
             try:
