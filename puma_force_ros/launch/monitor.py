@@ -194,17 +194,18 @@ class RunMonitor:
         """The fully qualified names of this graph's nodes already on the domain in
         ``namespace``, as discovered within ``wait_s`` [s] (wall time) of graph discovery.
 
-        Returns 0.2 s after the first conflict is found (to name the others discovered by
-        then); an empty list takes the whole wait.
+        Each newly found node extends the wait to at least ``settle_s`` [s] after it
+        (discovery brings a peer graph's nodes one by one), so the refusal names them all.
         """
+        settle_s = 0.5
         deadline = time.monotonic() + wait_s
         found: set[str] = set()
         while True:
             now = time.monotonic()
-            seen = graph_conflicts(self.node.get_node_names_and_namespaces(), namespace)
-            if seen and not found:
-                deadline = min(deadline, now + 0.2)
-            found.update(seen)
+            seen = set(graph_conflicts(self.node.get_node_names_and_namespaces(), namespace))
+            if seen - found:
+                found |= seen
+                deadline = max(deadline, now + settle_s)
             if now >= deadline:
                 return sorted(found)
             time.sleep(0.02)
