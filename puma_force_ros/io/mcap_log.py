@@ -469,7 +469,9 @@ class _FileSource:
         if tail_ok:
             try:
                 self._stream.seek(0)
-                reader = make_reader(self._stream)
+                # Chunk CRCs checked: a flipped bit that still decompresses is a damaged
+                # chunk too, not messages to trust.
+                reader = make_reader(self._stream, validate_crcs=True)
                 self.header = reader.get_header()
                 summary = reader.get_summary()
                 if summary is not None and summary.statistics is not None:
