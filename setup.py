@@ -54,7 +54,8 @@ setup(
     extras_require={
         # scipy and rosbags are imported by the tests (an independent integrator and an
         # independent MCAP reader); rosbags is also the 'rosbag2' extra.
-        'test': ['pytest', 'pytest-timeout', 'hypothesis', 'scipy', 'rosbags', 'pymcap-cli',
+        'test': ['pytest', 'pytest-timeout', 'pytest-rerunfailures', 'hypothesis', 'scipy',
+                 'rosbags', 'pymcap-cli',
                  'ruff', 'mypy',
                  'urdf-parser-py', 'dask', 'distributed', 'pillow'],
         # Reading rosbag2 directories (report, replay), needed for non-MCAP storage (sqlite3).
