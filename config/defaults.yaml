@@ -119,6 +119,8 @@
     force.direction: 'surface_normal'
     # Direction of F_d when fixed [1].
     force.fixed_direction: [1.0, 0.0, 0.0]
+    # The reference of tick k + preview_ticks goes out when /clock reaches t_k (it is known in advance), so it waits at the controller before the state of its tick arrives; 0: each reference on its own tick. At most 1: the controller takes inputs up to 2 ticks past its present, which may lag the plant by one. Range [0, 1].
+    preview_ticks: 1
 
 '/**/controller':
   ros__parameters:

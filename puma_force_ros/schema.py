@@ -271,6 +271,11 @@ _TRAJECTORY_SPECS = (
     _p('force.direction', 'surface_normal', 'Direction of F_d.',
        choices=('surface_normal', 'fixed')),
     _p('force.fixed_direction', [1.0, 0.0, 0.0], 'Direction of F_d when fixed [1].', length=3),
+    _p('preview_ticks', 1,
+       'The reference of tick k + preview_ticks goes out when /clock reaches t_k (it is known '
+       'in advance), so it waits at the controller before the state of its tick arrives; '
+       '0: each reference on its own tick. At most 1: the controller takes inputs up to 2 '
+       'ticks past its present, which may lag the plant by one.', low=0, high=1),
 )
 
 _CONTROLLER_SPECS = (

@@ -58,10 +58,11 @@ def ros_context(ros_domain_id: int) -> Iterator[Context]:
 
 @pytest.fixture
 def executor(ros_context: Context) -> Iterator[SingleThreadedExecutor]:
-    """Yield a SingleThreadedExecutor on `ros_context`; it is shut down after the test."""
-    from rclpy.executors import SingleThreadedExecutor
+    """Yield the executor the nodes spin on (`LeanExecutor`, a SingleThreadedExecutor) on
+    `ros_context`; it is shut down after the test."""
+    from puma_force_ros.nodes.executor import LeanExecutor
 
-    ex = SingleThreadedExecutor(context=ros_context)
+    ex = LeanExecutor(context=ros_context)
     try:
         yield ex
     finally:

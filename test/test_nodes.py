@@ -163,7 +163,11 @@ def test_ft_sensor_measures_like_the_core_and_rejects_bad_input(
 # ------------------------------------------------------------------------ trajectory
 
 
-def test_trajectory_answers_each_tick_once(ros_context: Any, executor: Any) -> None:
+@pytest.mark.parametrize('preview', [0, 1])
+def test_trajectory_answers_each_tick_once(ros_context: Any, executor: Any,
+                                           preview: int) -> None:
+    """Each tick's reference goes out once, ``preview_ticks`` ahead of /clock: with 1, the
+    reference of tick k + 1 is out as soon as the clock of tick k has been handled."""
     from geometry_msgs.msg import WrenchStamped
     from rosgraph_msgs.msg import Clock
     from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -172,7 +176,7 @@ def test_trajectory_answers_each_tick_once(ros_context: Any, executor: Any) -> N
     from puma_force_ros.nodes import conversions as conv
     from puma_force_ros.nodes.trajectory_node import TrajectoryNode
 
-    values = params_of('tilted_circle', 1.0)['trajectory']
+    values = {**params_of('tilted_circle', 1.0)['trajectory'], 'preview_ticks': preview}
     node = TrajectoryNode(context=ros_context, parameter_overrides=overrides(values))
     driver = Driver(ros_context)
     traj = driver.listen('/reference/trajectory', MultiDOFJointTrajectory)
@@ -181,26 +185,56 @@ def test_trajectory_answers_each_tick_once(ros_context: Any, executor: Any) -> N
     add(executor, node, *driver.nodes)
     spin_until(executor, lambda: pub.get_subscription_count() >= 2, 20.0)  # node + its clock
     te = values['control_period_s']
-    for k in range(15):
+    pub.publish(conv.clock_msg(conv.tick_ns(0, te)))
+    spin_until(executor, lambda: len(traj) == 1 + preview and len(wrench) == 1 + preview, 10.0)
+    for k in range(1, 15):
         pub.publish(conv.clock_msg(conv.tick_ns(k, te)))
         pub.publish(conv.clock_msg(conv.tick_ns(k, te)))  # repeated: ignored
         if k > 2:
             pub.publish(conv.clock_msg(conv.tick_ns(k - 2, te)))  # backwards: ignored
     pub.publish(conv.clock_msg(conv.tick_ns(15, te) + 1_000_000))  # off the grid: ignored
-    spin_until(executor, lambda: len(traj) >= 15 and len(wrench) >= 15, 10.0)
-    spin_until(executor, lambda: node.received >= 15 * 2 + 12 + 1, 10.0)
-    assert len(traj) == len(wrench) == 15
+    spin_until(executor, lambda: len(traj) >= 15 + preview and len(wrench) >= 15 + preview,
+               10.0)
+    spin_until(executor, lambda: node.received >= 1 + 14 * 2 + 12 + 1, 10.0)
+    assert len(traj) == len(wrench) == 15 + preview
     reference = build_reference(values)
     for k, (a, b) in enumerate(zip(traj, wrench)):
+        assert conv.stamp_ns(a) == conv.stamp_ns(b) == conv.tick_ns(k, te)
         got = conv.reference_sample(a, b, te)
         want = reference.sample(k * te)
         for name in ('x_d', 'xd_d', 'xdd_d', 'f_d'):
             np.testing.assert_array_equal(getattr(got, name), getattr(want, name))
         assert a.header.frame_id == 'base_link'
     counts = node.rejections.counter.counts
-    assert counts['duplicate_stamp'] == 15
+    assert counts['duplicate_stamp'] == 14
     assert counts['past_stamp'] == 12
     assert counts['off_grid_stamp'] == 1
+
+
+def test_trajectory_preview_stops_at_the_last_tick(ros_context: Any, executor: Any) -> None:
+    """The reference of a tick past the run (round(duration_s / T_e) ticks) never goes out."""
+    from geometry_msgs.msg import WrenchStamped
+    from rosgraph_msgs.msg import Clock
+    from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+    from puma_force_ros.nodes import conversions as conv
+    from puma_force_ros.nodes.trajectory_node import TrajectoryNode
+
+    values = {**params_of('tilted_circle', 1.0)['trajectory'], 'duration_s': 0.02}
+    te = values['control_period_s']
+    ticks = int(round(values['duration_s'] / te))
+    node = TrajectoryNode(context=ros_context, parameter_overrides=overrides(values))
+    driver = Driver(ros_context)
+    driver.listen('/reference/trajectory', MultiDOFJointTrajectory)
+    wrench = driver.listen('/reference/wrench', WrenchStamped)
+    pub = driver.talk('/clock', Clock)
+    add(executor, node, *driver.nodes)
+    spin_until(executor, lambda: pub.get_subscription_count() >= 2, 20.0)
+    for k in range(ticks):
+        pub.publish(conv.clock_msg(conv.tick_ns(k, te)))
+    spin_until(executor, lambda: node.received == ticks, 10.0)
+    spin_until(executor, lambda: len(wrench) == ticks, 10.0)
+    assert [conv.stamp_ns(m) for m in wrench] == [conv.tick_ns(k, te) for k in range(ticks)]
 
 
 # ------------------------------------------------------------------------ controller

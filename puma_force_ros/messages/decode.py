@@ -37,10 +37,13 @@ __all__ = [
     'command_tick_of',
     'decode_signals',
     'finite_vector3',
+    'paired_reference',
     'joint_state_arrays',
     'reference_arrays',
     'reference_sample',
     'stamp_ns',
+    'stamped_force',
+    'stamped_reference',
     'status_fields',
     'stamp_to_ns',
     'vector3_array',
@@ -70,8 +73,18 @@ def clock_ns(msg: Any) -> int:
 
 def finite_vector3(values: Iterable[float], what: str) -> np.ndarray:
     """``values`` as a finite float array of shape (3,), or `MessageRejectedError`."""
+    vals = values if isinstance(values, (tuple, list)) else tuple(values)
+    if len(vals) == 3:
+        # the common case in plain floats (a third of the cost of the array checks below)
+        try:
+            x, y, z = float(vals[0]), float(vals[1]), float(vals[2])
+        except (TypeError, ValueError):
+            pass
+        else:
+            if abs(x) <= MAX_ABS and abs(y) <= MAX_ABS and abs(z) <= MAX_ABS:
+                return np.array((x, y, z))  # (nan and inf fail the comparisons)
     try:
-        arr = np.array(list(values), dtype=float)
+        arr = np.array(list(vals), dtype=float)
     except (TypeError, ValueError) as exc:
         raise MessageRejectedError(
             'wrong_length', f'{what} is not a list of numbers: {exc}.'
@@ -168,24 +181,43 @@ def reference_arrays(traj: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return x_d, xd_d, xdd_d
 
 
-def reference_sample(traj: Any, wrench: Any, period_s: float | None = None) -> ReferenceSample:
-    """The `ReferenceSample` carried by a matching pair of reference messages; validated.
+def stamped_reference(traj: Any) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    """(stamp [ns], X_d [m], Xdot_d [m/s], Xddot_d [m/s^2]) of a /reference/trajectory;
+    validated."""
+    return (stamp_ns(traj), *reference_arrays(traj))
+
+
+def stamped_force(wrench: Any) -> tuple[int, np.ndarray]:
+    """(stamp [ns], force [N]) of a WrenchStamped; validated."""
+    return stamp_ns(wrench), wrench_force(wrench)
+
+
+def paired_reference(trajectory: tuple[int, np.ndarray, np.ndarray, np.ndarray],
+                     wrench: tuple[int, np.ndarray], period_s: float | None = None
+                     ) -> ReferenceSample:
+    """The `ReferenceSample` of a `stamped_reference` and a `stamped_force` of the same
+    stamp (else `MessageRejectedError` 'mismatched_stamps').
 
     ``t_s`` is k T_e when ``period_s`` is given (the exact tick time), else the stamp [s].
     """
-    _check_frame(traj.header.frame_id, 'reference trajectory')
-    ns = stamp_to_ns(traj.header.stamp)
-    wrench_ns = stamp_to_ns(wrench.header.stamp)
+    ns, x_d, xd_d, xdd_d = trajectory
+    wrench_ns, f_d = wrench
     if ns != wrench_ns:
         raise MessageRejectedError(
             'mismatched_stamps',
             f'reference trajectory stamp {ns} ns differs from reference wrench stamp '
             f'{wrench_ns} ns.',
         )
-    x_d, xd_d, xdd_d = reference_arrays(traj)
-    f_d = wrench_force(wrench)
     t_s = tick_index(ns, period_s) * period_s if period_s is not None else ns / NS_PER_S
     return ReferenceSample(t_s, x_d, xd_d, xdd_d, f_d)
+
+
+def reference_sample(traj: Any, wrench: Any, period_s: float | None = None) -> ReferenceSample:
+    """The `ReferenceSample` carried by a matching pair of reference messages; validated.
+
+    ``t_s`` is k T_e when ``period_s`` is given (the exact tick time), else the stamp [s].
+    """
+    return paired_reference(stamped_reference(traj), stamped_force(wrench), period_s)
 
 
 def command_array(msg: Any) -> np.ndarray:

@@ -87,7 +87,7 @@ def main(args: list[str] | None = None) -> int:
         parser.error(f'--nodes: unknown {unknown}; choose from {list(COMPOSABLE)}.')
     names = [n for n in COMPOSABLE if n in wanted]  # creation order: recorder first
     return run_nodes(_factories(names), [argv[0], *argv[ros_start:]],
-                     done=_plant_done(names), drain_s=DRAIN_S, executor_kind='single')
+                     done=_plant_done(names), drain_s=DRAIN_S)
 
 
 if __name__ == '__main__':

@@ -59,14 +59,13 @@ from puma_force_ros import graph
 from puma_force_ros.core.control import ForcePositionController, Gains
 from puma_force_ros.core.scenario import build_controller_config
 from puma_force_ros.core.tick_assembly import StaleTrip, TickAssembly
+from puma_force_ros.messages.decode import paired_reference, stamped_force, stamped_reference
 from puma_force_ros.nodes.conversions import (
     CONTROLLER_SIGNALS,
     MessageRejectedError,
     command_msg,
     controller_signal_msgs,
     joint_state_arrays,
-    reference_arrays,
-    reference_sample,
     stamp_ns,
     tick_index,
     wrench_force,
@@ -109,17 +108,6 @@ def _joint_positions_rates(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
     return q, qd
 
 
-def _kept(msg: Any) -> Any:
-    # validated now, so that a malformed reference never takes the place of its tick's own
-    reference_arrays(msg)
-    return msg
-
-
-def _reference_wrench(msg: Any) -> Any:
-    wrench_force(msg)
-    return msg
-
-
 def _from_assembly(name: str, doc: str) -> property:
     """A read-only attribute of the node that is the tick assembly's ``name``."""
     return property(lambda node: getattr(node.assembly, name), doc=doc)
@@ -129,8 +117,9 @@ def _from_assembly(name: str, doc: str) -> property:
 INPUTS = {
     'joint_states': _Input('joint_states', JointState, _joint_positions_rates),
     'force': _Input('ft_sensor/wrench', WrenchStamped, wrench_force),
-    'trajectory': _Input('reference/trajectory', MultiDOFJointTrajectory, _kept),
-    'reference_wrench': _Input('reference/wrench', WrenchStamped, _reference_wrench),
+    # decoded on arrival, so that a malformed reference never takes the place of its tick's
+    'trajectory': _Input('reference/trajectory', MultiDOFJointTrajectory, stamped_reference),
+    'reference_wrench': _Input('reference/wrench', WrenchStamped, stamped_force),
 }
 
 
@@ -265,7 +254,7 @@ class ControllerNode(Node):
         q, qd = inputs['joint_states']
         trajectory = inputs['trajectory']  # both reference messages validated on arrival
         try:
-            reference = reference_sample(trajectory, inputs['reference_wrench'], self._period_s)
+            reference = paired_reference(trajectory, inputs['reference_wrench'], self._period_s)
         except MessageRejectedError as exc:
             self.rejections('reference/trajectory', exc)
             return
@@ -288,7 +277,7 @@ class ControllerNode(Node):
         self.steps += 1
         if self.assembly.resume():
             self.get_logger().info(f'all inputs present again at tick {k}; commands resume.')
-        ns = stamp_ns(trajectory)
+        ns = trajectory[0]
         self._command = command_msg(output.tau, k, out=self._command)
         self.command_publisher.publish(self._command)
         self._signals = controller_signal_msgs(ns, output, out=self._signals)

@@ -1,7 +1,7 @@
 """Endpoints of the control loop: its QoS, publishers and subscriptions with few event
 handlers, the check of each input message's source (`SourceCheck`), and the direct take of
-what is already queued (inputs and the /clock of use_sim_time) so that one executor wake-up
-handles a whole tick.
+what is already queued (inputs and the /clock of use_sim_time), for a timer that must see
+the messages that arrived before it (the realtime plant's tick).
 
 Who may drive a run: a loop input (`puma_force_ros.graph.LOOP_INPUTS`) is accepted only from
 a publisher of the node the graph names as the topic's publisher, in this node's namespace.
@@ -264,15 +264,15 @@ class LoopEndpoints:
         """Subscribe the node's loop inputs, ``(msg_type, topic, handler)`` each.
 
         Only messages of the topic's own publisher reach ``handler`` (`SourceCheck`). The
-        callback of each runs ``handler`` on its message, then `take_queued`: whatever is
-        already queued on the node's inputs and on its /clock (use_sim_time) is handled in
-        the same executor wake-up instead of one wake-up per message.
+        executor (`puma_force_ros.nodes.executor.LeanExecutor`) takes every message already
+        queued on a ready subscription in one wake-up, the /clock of use_sim_time (created
+        first) before the inputs.
         """
         specs = list(specs)
         checked = [(msg_type, topic, self._checked(topic, handler))
                    for msg_type, topic, handler in specs]
         subscriptions = [
-            self.subscription(msg_type, topic, self._batched(handler))
+            self.subscription(msg_type, topic, handler)
             for msg_type, topic, handler in checked
         ]
         self._inputs.extend(
@@ -289,13 +289,6 @@ class LoopEndpoints:
             if accepts(topic, info):
                 handler(msg)
         return checked
-
-    def _batched(self, handler: Callable[[Any, Any], None]) -> Callable[[Any, Any], None]:
-        def callback(msg: Any, info: Any) -> None:
-            take_clock(self._node)  # the present first: the stamp guards compare with it
-            handler(msg, info)
-            self.take_queued()
-        return callback
 
     def take_queued(self, limit: int = QUEUED_BATCH) -> int:
         """Handle what is already queued on /clock (use_sim_time) and on each input (at most

@@ -231,13 +231,16 @@ class PlantNode(Node):
     def _publish_state(self) -> None:
         ns = tick_ns(self.tick, self._period_s)
         contact = self.plant.contact()
-        # the longest chains first: wrench -> ft_sensor -> controller, /clock -> trajectory
+        # The longest chain first (wrench -> ft_sensor -> controller), then the state the
+        # controller takes directly; /clock last: the trajectory node publishes the
+        # reference ahead of it (preview_ticks), and each of its readers costs this publish
+        # a wake-up of another process.
         out = self._messages
         self.contact_publisher.publish(wrench_msg(ns, contact.force, out=out[0]))
-        self.clock_publisher.publish(clock_msg(ns, out=out[1]))
         self.joint_publisher.publish(
             joint_state_msg(ns, self.plant.q, self.plant.qd, self._effort, out=out[2])
         )
+        self.clock_publisher.publish(clock_msg(ns, out=out[1]))
         self._published_at = time.monotonic()
         self._waiting_since = self._published_at
 

@@ -88,9 +88,6 @@ __all__ = ['RecorderNode', 'main', 'stamp_reader']
 
 #: Infrastructure topics left out unless a pattern names them exactly.
 INFRASTRUCTURE_TOPICS = frozenset({'/rosout', '/parameter_events'})
-#: Messages taken per subscription and callback before yielding to the executor.
-DRAIN_BATCH = 2000
-
 _STAMP_LE = struct.Struct('<iI')
 _STAMP_BE = struct.Struct('>iI')
 _STAMP_TYPES = frozenset({'Header', 'std_msgs/Header', 'std_msgs/msg/Header',
@@ -322,14 +319,12 @@ class RecorderNode(Node):
         return any(graph.resolve(t.name, self.get_namespace()) == topic and t.qos == 'latched'
                    for t in graph.TOPIC_SPECS)
 
-    def _callback(self, entry: _Topic) -> Callable[[bytes], None]:
-        # One argument, no message info: rclpy 9.1.2's EventsExecutor fails ('SystemError:
-        # null argument to internal routine') on a callback that asks for it. The receive
-        # time is then the callback's; the drained messages below carry their own (made
-        # monotonic per topic in `_write`).
-        def on_message(data: bytes) -> None:
-            self._write(entry, data, None)
-            self._drain(entry, DRAIN_BATCH)
+    def _callback(self, entry: _Topic) -> Callable[[bytes, Any], None]:
+        # With the message info: its receive time is the log time. (rclpy 9.1.2's
+        # EventsExecutor fails on such a callback, 'SystemError: null argument to internal
+        # routine'; the nodes spin on the LeanExecutor.)
+        def on_message(data: bytes, info: Any) -> None:
+            self._write(entry, data, info)
 
         return on_message
 
@@ -370,9 +365,8 @@ class RecorderNode(Node):
         if not entry.registered:
             self._register(entry)
         received = (info['received_timestamp'] if info is not None else 0) or time.time_ns()
-        # Never before the previous message of the topic: a callback's message is stamped at
-        # the callback, after the receive times of the messages drained behind it, and the
-        # log's order must stay the order of arrival (e.g. the k-th command is tick k's).
+        # Never before the previous message of the topic: the log's order must stay the
+        # order of arrival (e.g. the k-th command is tick k's), whatever the receive times.
         received = max(received, entry.last_received_ns + 1)
         entry.last_received_ns = received
         stamp = entry.stamp(data) if entry.stamp is not None else None

@@ -122,23 +122,26 @@ class Health:
 
 
 EXECUTOR_VARIABLE = 'PUMA_FORCE_ROS_EXECUTOR'
-EXECUTORS = ('single', 'events')
+EXECUTORS = ('lean', 'single', 'events')
 
 
-def make_executor(kind: str | None = None, default: str = 'single', **kwargs: Any) -> Any:
-    """The executor a node process spins: 'single' (rclpy's SingleThreadedExecutor) or
-    'events' (rclpy's experimental, C++ EventsExecutor).
+def make_executor(kind: str | None = None, default: str = 'lean', **kwargs: Any) -> Any:
+    """The executor a node process spins: 'lean' (`puma_force_ros.nodes.executor.LeanExecutor`,
+    the default: rclpy's single-threaded executor with a short path for messages and
+    timers), 'single' (rclpy's SingleThreadedExecutor as it is) or 'events' (rclpy's
+    experimental, C++ EventsExecutor).
 
     ``kind`` defaults to the environment variable ``PUMA_FORCE_ROS_EXECUTOR``, else
-    ``default``: 'single' for one node per process (the events executor was no faster there:
-    346 against 387 cycles/s), 'events' for the composed container, where the single
-    executor rebuilds one wait set of every node's entities on each wake-up (851 against 311
-    cycles/s; benchmarks/results/graph.json). Known limits of the events executor in rclpy
-    9.1.2, which the nodes avoid: ``spin_once()`` without a timeout never returns, and a
-    subscription callback taking the message info fails with 'SystemError: null argument to
-    internal routine'.
+    ``default``. Known limits of the events executor in rclpy 9.1.2, why it is not the
+    default: ``spin_once()`` without a timeout never returns, and a subscription callback
+    taking the message info (the loop's source check does) fails with 'SystemError: null
+    argument to internal routine'.
     """
     kind = kind or os.environ.get(EXECUTOR_VARIABLE, default)
+    if kind == 'lean':
+        from puma_force_ros.nodes.executor import LeanExecutor
+
+        return LeanExecutor(**kwargs)
     if kind == 'events':
         from rclpy.experimental import EventsExecutor
 
@@ -204,7 +207,7 @@ def run_nodes(
     args: list[str] | None = None,
     done: Callable[[list[Any]], int | None] | None = None,
     drain_s: float = 0.0,
-    executor_kind: str = 'single',
+    executor_kind: str = 'lean',
 ) -> int:
     """Init, build every node, spin them all on ONE executor, shut down; the exit status.
 

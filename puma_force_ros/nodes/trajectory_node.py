@@ -7,7 +7,13 @@ Publishes ``/reference/trajectory`` (trajectory_msgs/MultiDOFJointTrajectory: on
 X_d [m], Xdot_d [m/s], Xddot_d [m/s^2]) and ``/reference/wrench`` (WrenchStamped, F_d [N]),
 both stamped t_k, frame ``base_link``; ``/diagnostics`` (1 Hz wall).
 
-One sample of the core ``Reference.sample(k T_e)`` per tick; only the plant's /clock counts
+One sample of the core ``Reference.sample(k T_e)`` per tick, published ``preview_ticks``
+ahead: when /clock reaches t_k, the reference of tick k + ``preview_ticks`` goes out (at the
+first clock also every tick before it), never one past the run's last tick
+(``round(duration_s / T_e) - 1``). The reference is known in advance, so with the default 1
+it already waits at the controller when the state of its tick arrives, and the clock ->
+trajectory -> controller hop is off the lockstep tick's critical path. Only the plant's
+/clock counts
 (checked by GID; others are counted as ``foreign``, see ``endpoints.SourceCheck``); a
 repeated or backwards clock and a clock off the tick grid are ignored (counted as
 rejections).
@@ -19,7 +25,8 @@ is matched (the loop's topics keep no history).
 
 Parameters
 ----------
-The shared ones and ``path.*``, ``force.*`` (read-only; see config/defaults.yaml).
+The shared ones and ``path.*``, ``force.*``, ``preview_ticks`` (read-only; see
+config/defaults.yaml).
 """
 
 from __future__ import annotations
@@ -37,6 +44,7 @@ from puma_force_ros.nodes.conversions import (
     StampGuard,
     clock_ns,
     reference_msgs,
+    tick_ns,
 )
 from puma_force_ros.nodes.endpoints import LoopEndpoints
 from puma_force_ros.nodes.node_parameters import (
@@ -63,8 +71,12 @@ class TrajectoryNode(Node):
         super().__init__('trajectory', **kwargs)
         use_sim_time_by_default(self)
         self.params = NodeParameters(self, 'trajectory')
-        self._period_s = self.params.values['control_period_s']
-        self.reference = build_reference(self.params.values)
+        values = self.params.values
+        self._period_s = values['control_period_s']
+        self._preview = values['preview_ticks']
+        self._last_tick = int(round(values['duration_s'] / self._period_s)) - 1
+        self._next_tick = 0  # the first tick whose reference is not yet out
+        self.reference = build_reference(values)
         self.guard = StampGuard(self._period_s, _NO_HORIZON_NS, '/clock')
         self.rejections = Rejections(self)
         self.received = 0
@@ -87,7 +99,8 @@ class TrajectoryNode(Node):
         (self.subscription,) = self.endpoints.inputs([(Clock, '/clock', self.on_clock)])
 
     def on_clock(self, msg: Clock) -> None:
-        """Publish the reference of tick k when /clock reaches t_k."""
+        """When /clock reaches t_k, publish the references of ticks up to k + preview_ticks
+        not yet out (module docstring)."""
         self.received += 1
         try:
             ns = clock_ns(msg)
@@ -96,6 +109,15 @@ class TrajectoryNode(Node):
             self.rejections('/clock', exc)
             return
         self.guard.accept(ns)
+        # a clock that jumped ahead skips the ticks in between, as without the preview
+        first = max(self._next_tick, k)
+        last = min(k + self._preview, max(self._last_tick, k))
+        for tick in range(first, last + 1):
+            self._publish(tick)
+        self._next_tick = max(self._next_tick, last + 1)
+
+    def _publish(self, k: int) -> None:
+        ns = tick_ns(k, self._period_s)
         self._messages = reference_msgs(ns, self.reference.sample(k * self._period_s),
                                         out=self._messages)
         trajectory, wrench = self._messages

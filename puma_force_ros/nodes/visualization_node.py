@@ -66,7 +66,6 @@ from puma_force_ros.nodes.conversions import (
     tick_ns,
     wrench_force,
 )
-from puma_force_ros.nodes.endpoints import QUEUED_BATCH, take_queued
 from puma_force_ros.nodes.node_parameters import NodeParameters
 from puma_force_ros.nodes.recorder_node import stamp_reader
 from puma_force_ros.nodes.runtime import Health, Rejections, run_node
@@ -117,9 +116,6 @@ class VisualizationNode(Node):
         self.description.publish(robot_description_msg(robot_description(v['tool_mass_kg'])))
         # Raw: the stamp is read from the CDR bytes, and only a frame tick's message is
         # deserialized (one tick in 1 / (rate T_e)).
-        # Each wake-up also takes what is queued on the other inputs directly, so most
-        # messages cost no executor round trip of their own.
-        self._handlers: list[Callable[[bytes], None]] = []
         self.inputs = []
         for msg_type, topic, handler in (
             (JointState, 'joint_states', self.on_joint_state),
@@ -127,9 +123,8 @@ class VisualizationNode(Node):
             (MultiDOFJointTrajectory, 'reference/trajectory', self.on_trajectory),
             (WrenchStamped, 'reference/wrench', self.on_desired_wrench),
         ):
-            self._handlers.append(self._raw_callback(topic, handler))
             self.inputs.append(self.create_subscription(
-                msg_type, topic, self._woken(len(self._handlers) - 1), LISTEN_QOS, raw=True))
+                msg_type, topic, self._raw_callback(topic, handler), LISTEN_QOS, raw=True))
         self.health = Health(self, 'visualization', self._health_values)
 
     # ------------------------------------------------------------------ inputs
@@ -146,15 +141,6 @@ class VisualizationNode(Node):
             if ns is not None and not self._wanted(ns):
                 return
             handler(deserialize_message(data, msg_type))
-
-        return callback
-
-    def _woken(self, index: int) -> Callable[[bytes], None]:
-        def callback(data: bytes) -> None:
-            self._handlers[index](data)
-            for subscription, handler in zip(self.inputs, self._handlers):
-                take_queued(subscription, lambda raw, _info, h=handler: h(raw), QUEUED_BATCH,
-                            raw=True)
 
         return callback
 
