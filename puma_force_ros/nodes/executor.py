@@ -16,6 +16,8 @@ conditions; pending tasks; coroutine callbacks; timer callbacks that take a ``Ti
 handed to the stock executor it extends, unchanged, so ``ros2 param``, ``ros2 service`` and
 futures work as with any rclpy node (a request is answered in the wake-up it arrives in).
 
+A subscription marked `polled` stays out of the wait: its node takes its messages on a timer.
+
 Same contract as ``SingleThreadedExecutor``: callbacks run in the thread that spins, one at a
 time; an exception raised by a callback propagates out of ``spin_once``; a shutdown of the
 context ends ``spin`` with ``ExternalShutdownException``.
@@ -41,10 +43,23 @@ from rclpy.subscription import Subscription
 from rclpy.timer import TimerInfo
 from rclpy.waitable import NumberOfEntities
 
-__all__ = ['LeanExecutor']
+__all__ = ['LeanExecutor', 'polled']
+
+#: Marks a subscription that stays out of the wait (`polled`).
+_POLLED = '_puma_force_ros_polled'
 
 #: Most ready callbacks handed to the stock executor in one wake-up.
 _DELEGATED_MAX = 64
+
+
+def polled(subscription: Any) -> Any:
+    """Keep ``subscription`` out of the `LeanExecutor`'s wait: its node takes its messages
+    itself, on a timer of its own (``endpoints.take_queued``), so that a stream it needs whole
+    but not at once (the recorder's, the view's) wakes its process once a period instead of
+    once a message. Returns the subscription. Other executors wait on it as usual.
+    """
+    setattr(subscription, _POLLED, True)
+    return subscription
 
 
 def _wants_timer_info(callback: Any) -> bool:
@@ -153,7 +168,7 @@ class LeanExecutor(SingleThreadedExecutor):
         self._stale = False  # first: a wake() from now on is seen at the next wait
         subscriptions, timers, services, clients, guards, waitables = [], [], [], [], [], []
         for node in self.get_nodes():
-            subscriptions.extend(node.subscriptions)
+            subscriptions.extend(s for s in node.subscriptions if not getattr(s, _POLLED, False))
             timers.extend(node.timers)
             services.extend(node.services)
             clients.extend(node.clients)

@@ -33,8 +33,11 @@ What is written (see `puma_force_ros.io.mcap_log.McapLogWriter`):
   from the ``run_metadata_json`` parameter) and ``version`` ({'puma_force_ros'}), written
   first so that a file cut short by a crash still holds them.
 
-The file is flushed every ``flush_period_s`` [s] of wall time (a crash loses at most that
-much) and closed properly on shutdown, Ctrl-C and SIGTERM.
+The recorded queues are emptied every ``TAKE_PERIOD_S`` (10 ms) of wall time, by a timer
+(the subscriptions are `puma_force_ros.nodes.executor.polled`: the process wakes once a
+period, not once a message), and once more when the file is closed. The file is flushed every
+``flush_period_s`` [s] of wall time (a crash loses at most that much) and closed properly on
+shutdown, Ctrl-C and SIGTERM.
 
 Parameters
 ----------
@@ -81,11 +84,15 @@ from puma_force_ros.io.offline import (
 from puma_force_ros.io.qos import qos_yaml
 from puma_force_ros.io.view_log import JointStateTf
 from puma_force_ros.nodes.endpoints import take_queued
+from puma_force_ros.nodes.executor import polled
 from puma_force_ros.nodes.node_parameters import NodeParameters
 from puma_force_ros.nodes.runtime import run_node, steady_timer
 
 __all__ = ['RecorderNode', 'main', 'stamp_reader']
 
+#: The recorded topics' queues are emptied this often [s] (their depth, 1000 messages, holds
+#: far more than a period of the fastest graph).
+TAKE_PERIOD_S = 0.01
 #: Infrastructure topics left out unless a pattern names them exactly.
 INFRASTRUCTURE_TOPICS = frozenset({'/rosout', '/parameter_events'})
 _STAMP_LE = struct.Struct('<iI')
@@ -215,6 +222,7 @@ class RecorderNode(Node):
         self._tf = JointStateTf(self._log) if self._matches('/tf') else None
         self._closed = False
         self._flush_timer = steady_timer(self, values['flush_period_s'], self._flush)
+        self._take_timer = steady_timer(self, TAKE_PERIOD_S, self._take_all)
         self._discovery_timer = steady_timer(self, values['discovery_period_s'], self.discover)
         self._subscribe_contract_topics()
         self.discover()
@@ -307,8 +315,9 @@ class RecorderNode(Node):
         if offered:
             self._register(entry, offered)
         # else: registered with the profiles offered when its first message arrives
-        entry.subscription = self.create_subscription(
-            msg_type, topic, self._callback(entry), qos, raw=True)
+        # taken every TAKE_PERIOD_S (`_take_all`): one wake-up a period, not one a message
+        entry.subscription = polled(self.create_subscription(
+            msg_type, topic, self._callback(entry), qos, raw=True))
         self._topics[topic] = entry
         self.get_logger().debug(f'Recording {topic} ({type_name})')
 
@@ -374,6 +383,13 @@ class RecorderNode(Node):
         entry.count += 1
         if self._tf is not None and entry.name == self._joint_states:
             self._tf(data, received)
+
+    def _take_all(self) -> None:
+        """Write every message queued on the recorded topics."""
+        for entry in list(self._topics.values()):
+            if self._closed:
+                return
+            self._drain(entry, None)
 
     def _drain(self, entry: _Topic, limit: int | None) -> int:
         """Take queued messages of one topic directly (no executor round trip)."""

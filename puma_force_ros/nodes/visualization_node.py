@@ -66,9 +66,11 @@ from puma_force_ros.nodes.conversions import (
     tick_ns,
     wrench_force,
 )
+from puma_force_ros.nodes.endpoints import take_queued
+from puma_force_ros.nodes.executor import polled
 from puma_force_ros.nodes.node_parameters import NodeParameters
 from puma_force_ros.nodes.recorder_node import stamp_reader
-from puma_force_ros.nodes.runtime import Health, Rejections, run_node
+from puma_force_ros.nodes.runtime import Health, Rejections, run_node, steady_timer
 
 __all__ = ['LISTEN_QOS', 'VisualizationNode', 'main']
 
@@ -81,6 +83,9 @@ LISTEN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
 DESCRIPTION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+#: The input queues (LISTEN_QOS: 50 deep) are emptied this often [s].
+TAKE_PERIOD_S = 0.01
 
 #: Frame ticks waiting for their inputs beyond this many are dropped (oldest first).
 MAX_PENDING = 64
@@ -115,17 +120,26 @@ class VisualizationNode(Node):
                                                  DESCRIPTION_QOS)
         self.description.publish(robot_description_msg(robot_description(v['tool_mass_kg'])))
         # Raw: the stamp is read from the CDR bytes, and only a frame tick's message is
-        # deserialized (one tick in 1 / (rate T_e)).
+        # deserialized (one tick in 1 / (rate T_e)). Polled: the queues are emptied every
+        # TAKE_PERIOD_S by a timer, one wake-up a period instead of one a message.
         self.inputs = []
+        self._callbacks: list[Callable[[bytes], None]] = []
         for msg_type, topic, handler in (
             (JointState, 'joint_states', self.on_joint_state),
             (WrenchStamped, 'contact/wrench', self.on_contact_wrench),
             (MultiDOFJointTrajectory, 'reference/trajectory', self.on_trajectory),
             (WrenchStamped, 'reference/wrench', self.on_desired_wrench),
         ):
-            self.inputs.append(self.create_subscription(
-                msg_type, topic, self._raw_callback(topic, handler), LISTEN_QOS, raw=True))
+            callback = self._raw_callback(topic, handler)
+            self._callbacks.append(callback)
+            self.inputs.append(polled(self.create_subscription(
+                msg_type, topic, callback, LISTEN_QOS, raw=True)))
+        self._take_timer = steady_timer(self, TAKE_PERIOD_S, self._take_all)
         self.health = Health(self, 'visualization', self._health_values)
+
+    def _take_all(self) -> None:
+        for subscription, callback in zip(self.inputs, self._callbacks):
+            take_queued(subscription, lambda data, _info, c=callback: c(data), raw=True)
 
     # ------------------------------------------------------------------ inputs
 
