@@ -280,9 +280,14 @@ class ControllerNode(Node):
         ns = trajectory[0]
         self._command = command_msg(output.tau, k, out=self._command)
         self.command_publisher.publish(self._command)
-        self._signals = controller_signal_msgs(ns, output, out=self._signals)
-        for topic, signal in self._signals.items():
-            self.signal_publishers[topic].publish(signal)
+        # the signals after the command, and only to topics somebody reads (they keep no
+        # history: a message nobody is matched with goes nowhere)
+        read = [(topic, publisher) for topic, publisher in self.signal_publishers.items()
+                if publisher.get_subscription_count()]
+        if read:
+            self._signals = controller_signal_msgs(ns, output, out=self._signals)
+            for topic, publisher in read:
+                publisher.publish(self._signals[topic])
 
     # ------------------------------------------------------------------ parameters
 

@@ -37,6 +37,7 @@ from rclpy.subscription import Subscription
 from rclpy.time_source import TimeSource
 
 from puma_force_ros import graph
+from puma_force_ros.nodes.executor import polled
 
 __all__ = [
     'LOOP_QOS',
@@ -265,10 +266,16 @@ class LoopEndpoints:
 
         Only messages of the topic's own publisher reach ``handler`` (`SourceCheck`). The
         executor (`puma_force_ros.nodes.executor.LeanExecutor`) takes every message already
-        queued on a ready subscription in one wake-up, the /clock of use_sim_time (created
-        first) before the inputs.
+        queued on a ready subscription in one wake-up. The /clock subscription of
+        use_sim_time (rclpy's time source) is `polled` from then on: it wakes nobody, and
+        what it holds (its depth is 1: the newest clock) is taken before each input is
+        handled, so the stamp guards compare with the present and a tick costs the process
+        one wake-up less.
         """
         specs = list(specs)
+        clock = clock_subscription(self._node)
+        if clock is not None:
+            polled(clock)
         checked = [(msg_type, topic, self._checked(topic, handler))
                    for msg_type, topic, handler in specs]
         subscriptions = [
@@ -284,8 +291,10 @@ class LoopEndpoints:
                  ) -> Callable[[Any, Any], None]:
         accepts = self.sources.accepts
         self.sources.expected(topic)
+        node = self._node
 
         def checked(msg: Any, info: Any) -> None:
+            take_clock(node)  # the present first: the stamp guards compare with it
             if accepts(topic, info):
                 handler(msg)
         return checked
