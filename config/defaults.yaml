@@ -61,7 +61,7 @@
     torque_limit_n_m: [97.6, 186.4, 89.4]
     # Initial wrist-centre position [m] (the arm starts at rest there).
     initial_position_m: [0.45, 0.04, 0.45]
-    # Realtime: ticks without a command before the watchdog brakes; lockstep: none. Range [1, 100000].
+    # Realtime: ticks without a command before the watchdog brakes (and the longest wait for the command of tick 0 before the wall clock starts); lockstep: none. Range [1, 100000].
     command_timeout_ticks: 20
     # Start: subscribers each of /clock, /joint_states and /contact/wrench must have beyond the graph's own (e.g. 1 for a recorder). Range [0, 1000].
     wait_for_subscribers: 0

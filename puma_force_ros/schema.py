@@ -223,7 +223,8 @@ _PLANT_SPECS = (
     _p('initial_position_m', [0.45, 0.04, 0.45],
        'Initial wrist-centre position [m] (the arm starts at rest there).', length=3),
     _p('command_timeout_ticks', 20,
-       'Realtime: ticks without a command before the watchdog brakes; lockstep: none.',
+       'Realtime: ticks without a command before the watchdog brakes (and the longest wait for '
+       'the command of tick 0 before the wall clock starts); lockstep: none.',
        low=1, high=100000),
     _p('wait_for_subscribers', 0,
        'Start: subscribers each of /clock, /joint_states and /contact/wrench must have beyond '

@@ -8,10 +8,10 @@ own rclpy node, built by the same class as its own process would build (the node
 `puma_force_ros.graph.NODES`), so node names, parameters (the same files: a parameter file's
 section is picked by node name), topics and services are unchanged and the ros2 command line
 sees the same graph; only the hops between nodes stay inside one process (one DDS
-participant). The executor is rclpy's SingleThreadedExecutor unless
-``PUMA_FORCE_ROS_EXECUTOR=events`` says otherwise (`puma_force_ros.nodes.runtime.make_executor`):
-the EventsExecutor of rclpy 9.1.2 fails ('SystemError: null argument to internal routine') on
-subscription callbacks that take the message info, which the loop's source check needs.
+participant). The executor is the nodes' own, `puma_force_ros.nodes.executor.LeanExecutor`
+(rclpy's single-threaded executor with a kept wait set), unless ``PUMA_FORCE_ROS_EXECUTOR``
+says otherwise (`puma_force_ros.nodes.runtime.make_executor`): one wait set holds every node's
+entities, and a message published by one node is taken by the next in the same wake-up.
 
 The process ends like the plant's: with its status once the scenario is complete (0) or
 the plant stopped (diverged: 1), after a short drain so the recorder takes the last

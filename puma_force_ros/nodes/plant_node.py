@@ -25,8 +25,13 @@ lockstep
     publishers is logged (again after each further timeout) and counted; the plant keeps
     waiting.
 realtime
-    A wall timer at T_e advances the plant holding the latest command (zero-order hold);
-    each tick first takes the commands already queued. Late ticks (no new command since the
+    Tick 0 goes out once the graph is matched, and the wall clock starts with its command
+    (so the first pass through the loop, which pays each node's first-call costs, is not a
+    late tick), at the latest ``command_timeout_ticks`` periods later. From then on a wall
+    timer at T_e (rcl's, on the steady clock: each deadline a
+    whole number of periods after the start, not a sleep after the previous tick) advances
+    the plant holding the latest command (zero-order hold); each tick first takes the
+    commands already queued. Late ticks (no new command since the
     previous tick) and the command latency (wall time
     from publishing tick k to the next command) are counted. After ``command_timeout_ticks``
     ticks without a command the watchdog brakes: it applies ``Plant.brake_torque`` (the true
@@ -221,9 +226,19 @@ class PlantNode(Node):
             return
         if self.mode == 'lockstep':
             self._watchdog = steady_timer(self, 0.1, self._check_lockstep_timeout)
-            self._publish_state()
         else:
-            self._publish_state()
+            # the wall clock starts with the command of tick 0, or command_timeout_ticks
+            # periods after tick 0 went out, whichever comes first (`_start_clock`)
+            self._watchdog = steady_timer(
+                self, self._command_timeout_ticks * self._period_s, self._start_clock)
+        self._publish_state()
+
+    def _start_clock(self) -> None:
+        """Realtime: from now on a tick every T_e of wall time."""
+        if self._watchdog is not None:
+            self._watchdog.cancel()
+            self._watchdog = None
+        if self._loop_timer is None and self.done is None:
             self._loop_timer = steady_timer(self, self._period_s, self._realtime_tick)
 
     # ------------------------------------------------------------------ ticks
@@ -322,6 +337,8 @@ class PlantNode(Node):
                 self._publish_state()
         else:
             self._new_command = tau
+            if self._loop_timer is None:
+                self._start_clock()
 
     def _check_command_tick(self, k: int) -> None:
         """Refuse a command that does not answer a tick this mode can be waiting for."""

@@ -237,10 +237,10 @@ def run_nodes(
             executor.add_node(node)
         gc.collect()
         gc.freeze()
-        # SingleThreadedExecutor: no timeout, since with one it makes a new rcl timer and adds
-        # it to the wait set on every wake-up; ``done`` changes only in callbacks, after which
-        # spin_once returns, and a shutdown wakes the wait. The EventsExecutor needs one: its
-        # spin_once() without a timeout never returns here (rclpy 9.1.2).
+        # The single-threaded executors (LeanExecutor among them): no timeout, since with one
+        # rclpy's makes a new rcl timer every wake-up; ``done`` changes only in callbacks,
+        # after which spin_once returns, and a shutdown wakes the wait. The EventsExecutor
+        # needs one: its spin_once() without a timeout never returns here (rclpy 9.1.2).
         timeout_s = None if isinstance(executor, SingleThreadedExecutor) else 0.1
         while rclpy.ok():
             status = done(nodes) if done is not None else None
