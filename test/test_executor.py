@@ -191,3 +191,21 @@ def test_most_wakeups_take_the_short_path(node: Any, executor: Any) -> None:
     wakeups = executor.wakeups - before_wakeups
     assert wakeups >= 200
     assert executor.delegated - before_delegated < 0.05 * wakeups
+
+
+def test_qos_events_reach_their_handlers(node: Any, executor: Any) -> None:
+    """An incompatible publisher (best effort against a reliable subscription) is reported
+    to the subscription's event handler, which the executor looks at every event period."""
+    from rclpy.event_handler import SubscriptionEventCallbacks
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Int32
+
+    events: list[Any] = []
+    node.create_subscription(
+        Int32, 'events', lambda m: None, QoSProfile(depth=10,
+                                                    reliability=ReliabilityPolicy.RELIABLE),
+        event_callbacks=SubscriptionEventCallbacks(incompatible_qos=events.append))
+    node.create_publisher(Int32, 'events', QoSProfile(
+        depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+    spin_until(executor, lambda: bool(events), 10.0)
+    assert events[0].total_count >= 1

@@ -218,8 +218,19 @@ class LeanExecutor(SingleThreadedExecutor):
     def spin_once(self, timeout_sec: float | None = None) -> None:
         """Wait up to ``timeout_sec`` [s] (None: until something is ready) and run what is
         ready: messages and timers here, anything else through the stock executor."""
+        deadline = (None if timeout_sec is None or timeout_sec < 0
+                    else time.monotonic_ns() + int(timeout_sec * 1e9))
+        while True:
+            left = -1 if deadline is None else max(0, deadline - time.monotonic_ns())
+            if not self._wait_and_run(left):
+                return
+            # only the QoS events' turn ended the wait: wait on, with them in it
+
+    def _wait_and_run(self, timeout_ns: int) -> bool:
+        """One wait of at most ``timeout_ns`` [ns] (-1: none) and what it made ready; True
+        when nothing was ready and the wait was cut short for the QoS events' turn."""
         if self._is_shutdown:
-            return
+            return False
         if not self._context.ok():
             self._release()
             raise ExternalShutdownException()
@@ -243,9 +254,9 @@ class LeanExecutor(SingleThreadedExecutor):
             ws.add_guard_condition(handle)
         for handle in entities.own_guards:
             ws.add_guard_condition(handle)
-        timeout_ns = -1 if timeout_sec is None or timeout_sec < 0 else int(timeout_sec * 1e9)
         # QoS events are looked at every event_period_s only (module docstring)
         waitables = entities.waitables
+        cut = False
         if waitables:
             now = time.monotonic_ns()
             if now >= self._events_due_ns:
@@ -255,24 +266,29 @@ class LeanExecutor(SingleThreadedExecutor):
             else:
                 waitables = []
                 left = self._events_due_ns - now
-                timeout_ns = left if timeout_ns < 0 else min(timeout_ns, left)
+                if timeout_ns < 0 or left < timeout_ns:
+                    timeout_ns, cut = left, True
         with self._context.handle:
             ws.wait(timeout_ns)
         if self._is_shutdown:
-            return
+            return False
         if not self._context.ok():
             self._release()
             raise ExternalShutdownException()
         self.wakeups += 1
         if self._stale:
-            return  # entities changed (maybe destroyed) during the wait: rebuild, then run
+            return False  # entities changed (maybe destroyed) in the wait: rebuild, then run
+        ready_subscriptions = ws.get_ready_entities('subscription')
+        ready_timers = ws.get_ready_entities('timer')
         # The executor's own guards only wake the wait (`wake` marked the wait set for
         # rebuilding already); a node's guard condition is the stock executor's.
         other = bool((entities.guards and ws.get_ready_entities('guard_condition'))
                      or ws.get_ready_entities('service') or ws.get_ready_entities('client')
                      or any(w.is_ready(ws) for w in waitables))
+        if cut and not (other or ready_subscriptions or ready_timers):
+            return True
         batch = self._batch
-        for pointer in ws.get_ready_entities('subscription'):
+        for pointer in ready_subscriptions:
             lean = entities.lean_subscriptions.get(pointer)
             if lean is None:
                 other = True
@@ -287,7 +303,7 @@ class LeanExecutor(SingleThreadedExecutor):
                     callback(taken[0], taken[1])
                 else:
                     callback(taken[0])
-        for pointer in ws.get_ready_entities('timer'):
+        for pointer in ready_timers:
             timer = entities.lean_timers.get(pointer)
             if timer is None:
                 other = True
@@ -299,6 +315,7 @@ class LeanExecutor(SingleThreadedExecutor):
             timer.callback()
         if other:
             self._delegate()
+        return False
 
     def _delegate(self) -> None:
         """Run, through the stock executor, every callback that is ready now."""
