@@ -163,6 +163,11 @@ class Captured:
     def publish(self, msg: Any) -> None:
         self.messages.append(msg)
 
+    @staticmethod
+    def get_subscription_count() -> int:
+        """One reader: the controller publishes its signals only to topics somebody reads."""
+        return 1
+
 
 def _values(msg: Any) -> list[float]:
     from geometry_msgs.msg import Vector3Stamped, WrenchStamped
