@@ -109,9 +109,13 @@ def add(executor: Any, *nodes: Any) -> None:
 # ------------------------------------------------------------------------ ft_sensor
 
 
+@pytest.mark.parametrize('model', ['noisy', 'identity'])
 def test_ft_sensor_measures_like_the_core_and_rejects_bad_input(
-    ros_context: Any, executor: Any
+    ros_context: Any, executor: Any, model: str
 ) -> None:
+    """Both paths: the model's, and the identity's pass-through of the bytes (checked as a
+    message would be; a torque, which the identity drops as the model does, takes the model
+    path)."""
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import WrenchStamped
 
@@ -121,9 +125,11 @@ def test_ft_sensor_measures_like_the_core_and_rejects_bad_input(
     from puma_force_ros.nodes.ft_sensor_node import FtSensorNode
 
     values = params_of('wall_step', 1.0)['ft_sensor']
-    values.update(bias_n=[0.1, -0.2, 0.3], noise_std_n=0.5, lowpass_hz=20.0, delay_samples=2,
-                  seed=7)
+    if model == 'noisy':
+        values.update(bias_n=[0.1, -0.2, 0.3], noise_std_n=0.5, lowpass_hz=20.0,
+                      delay_samples=2, seed=7)
     node = FtSensorNode(context=ros_context, parameter_overrides=overrides(values))
+    assert node.sensor.is_identity == (model == 'identity')
     driver = Driver(ros_context)
     out = driver.listen('/ft_sensor/wrench', WrenchStamped)
     diagnostics = driver.listen('/diagnostics', DiagnosticArray)
@@ -136,7 +142,10 @@ def test_ft_sensor_measures_like_the_core_and_rejects_bad_input(
     forces = rng.normal(0.0, 10.0, (20, 3))
     bad = 0
     for k, f in enumerate(forces):
-        pub.publish(conv.wrench_msg(conv.tick_ns(k, te), f))
+        msg = conv.wrench_msg(conv.tick_ns(k, te), f)
+        if k % 7 == 3:
+            msg.wrench.torque.y = 1.5  # finite: accepted; not passed on
+        pub.publish(msg)
         if k % 5 == 1:  # a NaN, a wrong frame, a repeat: all refused
             nan = conv.wrench_msg(conv.tick_ns(k + 1, te), f)
             nan.wrench.force.y = float('nan')
@@ -148,6 +157,7 @@ def test_ft_sensor_measures_like_the_core_and_rejects_bad_input(
     model = FtSensorModel(build_sensor_config(node.params.values))
     expected = np.array([model.measure(f) for f in forces])
     np.testing.assert_allclose([conv.wrench_force(m) for m in out], expected, rtol=0, atol=0)
+    assert all(m.wrench.torque.y == 0.0 and m.header.frame_id == 'base_link' for m in out)
     assert [conv.stamp_ns(m) for m in out] == [conv.tick_ns(k, te) for k in range(20)]
     counts = node.rejections.counter.counts
     assert (counts['non_finite'], counts['wrong_frame'], counts['duplicate_stamp']) == (4, 4, 4)

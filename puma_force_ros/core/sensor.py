@@ -86,6 +86,12 @@ class FtSensorModel:
         """The settings in force."""
         return self._config
 
+    @property
+    def is_identity(self) -> bool:
+        """Whether `measure` returns the true force unchanged (no bias, noise, filter or
+        delay)."""
+        return self._identity
+
     def reset(self) -> None:
         """Clear the filter, the delay line and restart the noise sequence."""
         self._rng = np.random.default_rng(self._config.seed)

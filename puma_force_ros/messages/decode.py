@@ -32,6 +32,7 @@ from puma_force_ros.messages.common import (
 )
 
 __all__ = [
+    'checked_force',
     'clock_ns',
     'command_array',
     'command_tick_of',
@@ -46,6 +47,7 @@ __all__ = [
     'stamped_reference',
     'status_fields',
     'stamp_to_ns',
+    'time_to_ns',
     'vector3_array',
     'wrench_force',
 ]
@@ -53,7 +55,12 @@ __all__ = [
 
 def stamp_to_ns(stamp: Any) -> int:
     """Integer nanoseconds of a ``builtin_interfaces/Time``; refuses malformed stamps."""
-    sec, nanosec = int(stamp.sec), int(stamp.nanosec)
+    return time_to_ns(stamp.sec, stamp.nanosec)
+
+
+def time_to_ns(sec: int, nanosec: int) -> int:
+    """Integer nanoseconds of a time given as (sec, nanosec); refuses malformed times."""
+    sec, nanosec = int(sec), int(nanosec)
     if sec < 0 or not 0 <= nanosec < NS_PER_S:
         raise MessageRejectedError(
             'bad_stamp', f'stamp sec={sec}, nanosec={nanosec} is not a valid time >= 0.'
@@ -148,9 +155,16 @@ def joint_state_arrays(msg: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def wrench_force(msg: Any) -> np.ndarray:
     """The force (3,) [N] of a WrenchStamped, validated (torque must be finite too)."""
-    _check_frame(msg.header.frame_id, 'wrench')
-    finite_vector3(_xyz(msg.wrench.torque), 'wrench torque')
-    return finite_vector3(_xyz(msg.wrench.force), 'wrench force')
+    return checked_force(msg.header.frame_id, _xyz(msg.wrench.force), _xyz(msg.wrench.torque))
+
+
+def checked_force(frame_id: str, force: Iterable[float], torque: Iterable[float]
+                  ) -> np.ndarray:
+    """The force (3,) [N] of a wrench given by its fields, validated as `wrench_force` does
+    (the frame, then the torque, then the force)."""
+    _check_frame(frame_id, 'wrench')
+    finite_vector3(torque, 'wrench torque')
+    return finite_vector3(force, 'wrench force')
 
 
 def reference_arrays(traj: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

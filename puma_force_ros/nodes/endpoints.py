@@ -242,7 +242,7 @@ class LoopEndpoints:
         return all(self.sources.publisher_known(topic) for topic in topics)
 
     def subscription(self, msg_type: type, topic: str, callback: Callable[[Any], None],
-                     qos: QoSProfile = LOOP_QOS) -> Subscription:
+                     qos: QoSProfile = LOOP_QOS, raw: bool = False) -> Subscription:
         """A subscription whose only event handler reports an incompatible publisher."""
         def incompatible(event: QoSRequestedIncompatibleQoSInfo) -> None:
             self.incompatible_qos += 1
@@ -258,11 +258,12 @@ class LoopEndpoints:
             msg_type, topic, callback, qos,
             event_callbacks=SubscriptionEventCallbacks(
                 incompatible_qos=incompatible, use_default_callbacks=False),
-            qos_overriding_options=QOS_OVERRIDES)
+            qos_overriding_options=QOS_OVERRIDES, raw=raw)
 
-    def inputs(self, specs: Iterable[tuple[type, str, Callable[[Any], None]]]
-               ) -> list[Subscription]:
-        """Subscribe the node's loop inputs, ``(msg_type, topic, handler)`` each.
+    def inputs(self, specs: Iterable[tuple[type, str, Callable[[Any], None]]],
+               raw: bool = False) -> list[Subscription]:
+        """Subscribe the node's loop inputs, ``(msg_type, topic, handler)`` each (``raw``:
+        the handlers get the serialized bytes).
 
         Only messages of the topic's own publisher reach ``handler`` (`SourceCheck`). The
         executor (`puma_force_ros.nodes.executor.LeanExecutor`) takes every message already
@@ -279,7 +280,7 @@ class LoopEndpoints:
         checked = [(msg_type, topic, self._checked(topic, handler))
                    for msg_type, topic, handler in specs]
         subscriptions = [
-            self.subscription(msg_type, topic, handler)
+            self.subscription(msg_type, topic, handler, raw=raw)
             for msg_type, topic, handler in checked
         ]
         self._inputs.extend(

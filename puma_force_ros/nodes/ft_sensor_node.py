@@ -7,7 +7,8 @@ Publishes ``/ft_sensor/wrench`` (WrenchStamped, measured F_e [N], the same stamp
 ``/diagnostics`` (1 Hz wall).
 
 Each accepted tick is passed once through the core ``FtSensorModel.measure`` (bias, noise,
-low-pass, delay). Only the plant's messages count (checked by GID; others are counted as
+low-pass, delay); with the identity model (the default) the input's bytes are checked and
+forwarded as they are. Only the plant's messages count (checked by GID; others are counted as
 ``foreign``, see ``endpoints.SourceCheck``); messages with non-finite values, another frame
 than ``base_link``, stamps off the tick grid, repeated, older than the last or more than
 ``AHEAD_TICKS`` ahead of the present are rejected and counted, the content checked before
@@ -30,10 +31,14 @@ from typing import Any
 
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 
 from puma_force_ros.core.scenario import build_sensor_config
 from puma_force_ros.core.sensor import FtSensorModel
+from puma_force_ros.messages.cdr import wrench_stamped_fields
+from puma_force_ros.messages.decode import checked_force, time_to_ns
 from puma_force_ros.nodes.conversions import (
+    BASE_FRAME,
     MessageRejectedError,
     StampGuard,
     stamp_ns,
@@ -88,22 +93,38 @@ class FtSensorNode(Node):
             return
         self._gate.cancel()
         (self.subscription,) = self.endpoints.inputs(
-            [(WrenchStamped, 'contact/wrench', self.on_contact_wrench)]
+            [(WrenchStamped, 'contact/wrench', self.on_contact_wrench)], raw=True
         )
 
-    def on_contact_wrench(self, msg: WrenchStamped) -> None:
-        """Validate tick k's true force, measure it, publish it stamped t_k."""
+    def on_contact_wrench(self, data: bytes) -> None:
+        """Validate tick k's true force (serialized), measure it, publish it stamped t_k.
+
+        With the identity model and a zero torque (what the plant sends), the output is the
+        input: its fields are read straight from the bytes (`messages.cdr`), checked as a
+        message's would be, and the same bytes go out, so the hop builds no message object.
+        """
         self.received += 1
+        fields = wrench_stamped_fields(data) if self.sensor.is_identity else None
         try:
-            ns = stamp_ns(msg)
-            self.guard.check(ns, self.get_clock().now().nanoseconds)
-            force = wrench_force(msg)
+            if fields is not None:
+                sec, nanosec, frame_id, force_xyz, torque_xyz = fields
+                ns = time_to_ns(sec, nanosec)
+                self.guard.check(ns, self.get_clock().now().nanoseconds)
+                force = checked_force(frame_id, force_xyz, torque_xyz)
+            else:
+                msg = deserialize_message(data, WrenchStamped)
+                ns = stamp_ns(msg)
+                self.guard.check(ns, self.get_clock().now().nanoseconds)
+                force = wrench_force(msg)
         except MessageRejectedError as exc:
             self.rejections('contact/wrench', exc)
             return
         self.guard.accept(ns)
-        self._message = wrench_msg(ns, self.sensor.measure(force), out=self._message)
-        self.publisher.publish(self._message)
+        if fields is not None and frame_id == BASE_FRAME and not any(torque_xyz):
+            self.publisher.publish(data)  # what the identity would publish, unchanged
+        else:
+            self._message = wrench_msg(ns, self.sensor.measure(force), out=self._message)
+            self.publisher.publish(self._message)
         self.published += 1
 
     def _on_parameters_changed(self, changed: dict[str, Any]) -> None:
