@@ -301,6 +301,34 @@ def test_shipped_tf_definition_matches_rosbags() -> None:
     assert sections(ours) == sections(theirs)
 
 
+@pytest.mark.parametrize('names', [('', 'a'), ('base_link', 'link_1'), ('abc', 'wxyz_12'),
+                                   ('ü', 'long_frame_name_of_a_tool')])
+def test_tf_layout_gives_the_bytes_of_a_cdr_serializer(names: tuple[str, str]) -> None:
+    """Frame names of every length modulo the alignments, random poses: the bytes written
+    into the fixed layout equal rosbags' serialization of the same message."""
+    from rosbags.typesys import Stores, get_typestore
+
+    from puma_force_ros.io.view_log import tf_message_bytes
+
+    store = get_typestore(Stores.ROS2_KILTED)
+    rng = np.random.default_rng(len(names[0]) + 7 * len(names[1]))
+    parent, child = names
+    for n in (1, 2, 3):
+        frames = [(parent * (i + 1), child + str(i)) for i in range(n)]
+        transforms = [(p, c, tuple(rng.normal(size=3)), tuple(rng.normal(size=4)))
+                      for p, c in frames]
+        ns = int(rng.integers(0, 2**31 - 1)) * 1_000_000_000 + int(rng.integers(0, 10**9))
+        data = tf_message_bytes(ns, transforms)
+        decoded = store.deserialize_cdr(data, 'tf2_msgs/msg/TFMessage')
+        assert store.serialize_cdr(decoded, 'tf2_msgs/msg/TFMessage') == data
+        for msg, (p, c, t, r) in zip(decoded.transforms, transforms):
+            assert (msg.header.frame_id, msg.child_frame_id) == (p, c)
+            assert msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec == ns
+            got = msg.transform
+            assert (got.translation.x, got.translation.y, got.translation.z) == t
+            assert (got.rotation.x, got.rotation.y, got.rotation.z, got.rotation.w) == r
+
+
 def test_tf_bytes_round_trip_through_rosbags() -> None:
     from rosbags.typesys import Stores, get_typestore
 

@@ -27,8 +27,9 @@ raw /joint_states into /tf and /tf_static while it records a live run.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from functools import cache
+import struct
 from typing import Any
 
 import numpy as np
@@ -37,7 +38,6 @@ from puma_force_ros.core.environment import Surface
 from puma_force_ros.core.urdf import robot_description
 from puma_force_ros.core.visual import ArmGeometry, is_frame_tick, scene, surface_mesh
 from puma_force_ros.io.mcap_log import McapLogWriter
-from puma_force_ros.io.msgdefs import message_definition
 from puma_force_ros.io.qos import qos_yaml
 
 __all__ = [
@@ -76,24 +76,67 @@ SURFACE_DIVISIONS = 16
 LATCHED_QOS = {'depth': 1, 'durability': 'transient_local'}
 
 
+#: CDR of the fields written into a TFMessage layout: a stamp, a pose (translation,
+#: quaternion), little endian.
+_STAMP = struct.Struct('<iI')
+_POSE = struct.Struct('<7d')
+
+
+class _TfLayout:
+    """The CDR bytes of a tf2_msgs/msg/TFMessage of fixed frame names: laid out once, then
+    only the stamps and the poses are written into a copy (the bytes a CDR serializer gives,
+    compared with rosbags' in the tests). A TF per recorded tick costs a few microseconds
+    instead of a generic encoder's walk over the nested fields.
+
+    Parameters
+    ----------
+    frames : tuple of (parent, child)
+        The frame names of each transform, in order.
+    """
+
+    def __init__(self, frames: tuple[tuple[str, str], ...]) -> None:
+        buf = bytearray(b'\x00\x01\x00\x00')  # encapsulation: CDR, little endian
+
+        def align(size: int) -> None:  # alignment counts from the end of the header
+            buf.extend(bytes(-(len(buf) - 4) % size))
+
+        def string(text: str) -> None:
+            data = text.encode('utf-8') + b'\x00'
+            align(4)
+            buf.extend(struct.pack('<I', len(data)))
+            buf.extend(data)
+
+        align(4)
+        buf.extend(struct.pack('<I', len(frames)))
+        self._stamps: list[int] = []
+        self._poses: list[int] = []
+        for parent, child in frames:
+            align(4)
+            self._stamps.append(len(buf))
+            buf.extend(bytes(8))
+            string(parent)
+            string(child)
+            align(8)
+            self._poses.append(len(buf))
+            buf.extend(bytes(56))
+        self._template = bytes(buf)
+
+    def serialize(self, ns: int,
+                  transforms: list[tuple[str, str, tuple[float, ...], tuple[float, ...]]]
+                  ) -> bytes:
+        """The message of ``transforms`` (frames as laid out), all stamped ``ns`` [ns]."""
+        buf = bytearray(self._template)
+        sec, nanosec = divmod(ns, _NS)
+        for stamp_at, pose_at, (_, _, translation, rotation) in zip(
+                self._stamps, self._poses, transforms):
+            _STAMP.pack_into(buf, stamp_at, sec, nanosec)
+            _POSE.pack_into(buf, pose_at, *translation, *rotation)
+        return bytes(buf)
+
+
 @cache
-def _tf_encoder() -> Callable[[Any], bytes]:
-    from mcap_ros2._dynamic import serialize_dynamic
-
-    return serialize_dynamic(TF_TYPE, message_definition(TF_TYPE))[TF_TYPE]
-
-
-def _transform_dict(ns: int, parent: str, child: str, translation: tuple[float, ...],
-                    rotation: tuple[float, ...]) -> dict[str, Any]:
-    x, y, z, w = rotation
-    return {
-        'header': {'stamp': {'sec': ns // _NS, 'nanosec': ns % _NS}, 'frame_id': parent},
-        'child_frame_id': child,
-        'transform': {
-            'translation': {'x': translation[0], 'y': translation[1], 'z': translation[2]},
-            'rotation': {'x': x, 'y': y, 'z': z, 'w': w},
-        },
-    }
+def _tf_layout(frames: tuple[tuple[str, str], ...]) -> _TfLayout:
+    return _TfLayout(frames)
 
 
 def tf_message_bytes(
@@ -110,7 +153,9 @@ def tf_message_bytes(
         Frame names, the child's origin in the parent (x, y, z) [m] and its orientation as
         a unit quaternion (x, y, z, w), e.g. `ArmGeometry.joint_poses`.
     """
-    return _tf_encoder()({'transforms': [_transform_dict(ns, *t) for t in transforms]})
+    transforms = list(transforms)
+    layout = _tf_layout(tuple((parent, child) for parent, child, _, _ in transforms))
+    return layout.serialize(ns, transforms)
 
 
 class ViewSettings:
