@@ -29,7 +29,7 @@ import math
 
 import numpy as np
 
-from puma_force_ros.core.model import ArmParameters, Puma3Arm
+from puma_force_ros.core.model import ArmParameters, Puma3Arm, vec3_floats
 from puma_force_ros.core.network import NetworkConfig, NeuralCompensator
 from puma_force_ros.core.reference import ReferenceSample
 from puma_force_ros.core.stability import (
@@ -299,16 +299,16 @@ class ForcePositionController:
 
     def reset(self) -> None:
         """Clear the force integral, the acceleration estimate and the network."""
-        self._dx = np.zeros(3)
-        self._xd_prev: np.ndarray | None = None
-        self._xdd_est = np.zeros(3)
+        self._dx = (0.0, 0.0, 0.0)
+        self._xd_prev: tuple[float, float, float] | None = None
+        self._xdd_est = (0.0, 0.0, 0.0)
         if self._network is not None:
             self._network.reset()
 
     def reset_estimates(self) -> None:
         """Forget the acceleration estimate (after missing ticks), keeping dX and the network."""
         self._xd_prev = None
-        self._xdd_est = np.zeros(3)
+        self._xdd_est = (0.0, 0.0, 0.0)
 
     def set_gains(self, gains: Gains) -> None:
         """Change the gains live, keeping the integrator state (validated by the caller)."""
@@ -336,34 +336,59 @@ class ForcePositionController:
             Measured contact force F_e [N].
         ref : ReferenceSample
             X_d, Xdot_d, Xddot_d, F_d of this tick.
+
+        Raises
+        ------
+        ValueError
+            When q, qd or f_e is not a 3-vector.
+        SingularPoseError
+            At a singular pose.
         """
+        # The law runs on plain floats: on 3-vectors numpy's per-call overhead costs several
+        # times the arithmetic. Each expression is the vector one of the module docstring
+        # evaluated per axis in the same order of operations, so the numbers are the same.
         cfg, g = self._config, self._config.gains
         te = cfg.control_period_s
         arm = self._arm
-        x, xd = arm.task_state(q, qd)
+        q_f = vec3_floats(q, 'q')
+        qd_f = vec3_floats(qd, 'qd')
+        f_e_f = vec3_floats(f_e, 'f_e')
+        x_d, xd_d, xdd_d, f_d = (ref.x_d.tolist(), ref.xd_d.tolist(), ref.xdd_d.tolist(),
+                                 ref.f_d.tolist())
+        x1, x2, x3, v1, v2, v3 = arm.task_state_floats(*q_f, *qd_f)
+        x, xd = (x1, x2, x3), (v1, v2, v3)
 
-        force_error = ref.f_d - f_e
-        self._dx = self._dx + (g.ki * te) * force_error
-        x_c = ref.x_d + self._dx
-        u = g.md * ref.xdd_d + g.kv * (ref.xd_d - xd) + g.kp * (x_c - x)
-
-        if self._xd_prev is not None:
-            raw = (xd - self._xd_prev) / te
-            self._xdd_est = self._xdd_est + self._accel_alpha * (raw - self._xdd_est)
-        self._xd_prev = xd
-        position_term = x_c - x if cfg.training_signal == 'consistent' else ref.x_d - x
-        v = g.md * (ref.xdd_d - self._xdd_est) + g.kv * (ref.xd_d - xd) + g.kp * position_term
+        md, kv, kp, ki_te = g.md, g.kv, g.kp, g.ki * te
+        alpha = self._accel_alpha
+        xd_prev, est = self._xd_prev, self._xdd_est
+        consistent = cfg.training_signal == 'consistent'
+        # Every gain is a scalar times the identity, so the law is the same on each axis i.
+        axes = []
+        for i in range(3):
+            force_error = f_d[i] - f_e_f[i]
+            dx = self._dx[i] + ki_te * force_error
+            x_c = x_d[i] + dx
+            u = md * xdd_d[i] + kv * (xd_d[i] - xd[i]) + kp * (x_c - x[i])
+            e = est[i]
+            if xd_prev is not None:
+                raw = (xd[i] - xd_prev[i]) / te
+                e = e + alpha * (raw - e)
+            position_term = x_c - x[i] if consistent else x_d[i] - x[i]
+            v = md * (xdd_d[i] - e) + kv * (xd_d[i] - xd[i]) + kp * position_term
+            axes.append((force_error, dx, x_c, u, e, v))
+        force_error_f, dx_f, x_c_f, u_f, est_f, v_f = zip(*axes)
+        self._dx, self._xdd_est, self._xd_prev = dx_f, est_f, xd
 
         net = self._network
         if net is not None:
-            inputs = net.inputs(x_c, ref.xd_d, ref.xdd_d, f_e)
-            hidden, phi = net.forward(inputs)
-            net.update(inputs, hidden, v)
-            weight_norms = net.weight_norms()
+            phi = net.tick(x_c_f, xd_d, xdd_d, f_e_f, v_f)
+            weight_norms = net.weight_norm_floats()
         else:
-            phi = np.zeros(3)
-            weight_norms = np.zeros(3)
+            phi = weight_norms = (0.0, 0.0, 0.0)
 
-        tau = arm.task_torque(q, qd, (u + phi) / g.md, f_e if cfg.feedforward else None)
-        return ControllerOutput(tau, x, xd, x_c, self._dx.copy(), force_error, v, phi,
-                                weight_norms)
+        tau = arm.task_torque_floats(
+            *q_f, *qd_f, *((ui + pi) / md for ui, pi in zip(u_f, phi)),
+            f_e_f if cfg.feedforward else None)
+        return ControllerOutput(
+            np.array(tau), np.array(x), np.array(xd), np.array(x_c_f), np.array(dx_f),
+            np.array(force_error_f), np.array(v_f), np.array(phi), np.array(weight_norms))

@@ -74,7 +74,7 @@ poses where ``|det J| / (a2 L3 (a2 + L3)) < SINGULARITY_TOLERANCE = 1e-3`` (the 
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 import math
 import numbers
@@ -87,7 +87,14 @@ from puma_force_ros.core.puma560 import A_M, D_M, REFLECTED_ROTOR_INERTIA_KG_M2
 from puma_force_ros.errors import ConfigurationError, SingularPoseError, UnreachablePoseError
 from puma_force_ros.schema import default
 
-__all__ = ['SINGULARITY_TOLERANCE', 'ArmParameters', 'DynamicsTerms', 'ForceFloats', 'Puma3Arm']
+__all__ = [
+    'SINGULARITY_TOLERANCE',
+    'ArmParameters',
+    'DynamicsTerms',
+    'ForceFloats',
+    'Puma3Arm',
+    'vec3_floats',
+]
 
 #: Lower bound of the normalised |det J| accepted by `Puma3Arm.cartesian_terms` [-].
 SINGULARITY_TOLERANCE = 1e-3
@@ -150,7 +157,7 @@ _new_tuple = tuple.__new__
 ForceFloats = Callable[[float, float, float], tuple[float, float, float]]
 
 
-def _vec3(x: np.ndarray, name: str) -> list[float]:
+def vec3_floats(x: np.ndarray, name: str) -> list[float]:
     """Return the three entries of ``x`` as Python floats, checking the shape (3,)."""
     values: list[float]
     if type(x) is np.ndarray and x.dtype == _F64 and x.shape == (3,):
@@ -340,7 +347,7 @@ class Puma3Arm:
         q : np.ndarray
             (3,) joint angles [rad].
         """
-        q1, q2, q3 = _vec3(q, 'q')
+        q1, q2, q3 = vec3_floats(q, 'q')
         c1, s1, rho, zeta, _, _ = self._wrist(q1, q2, q3)
         return np.array((c1 * rho - s1 * _D23, s1 * rho + c1 * _D23, zeta))
 
@@ -359,7 +366,7 @@ class Puma3Arm:
         q : np.ndarray
             (3,) joint angles [rad].
         """
-        q1, q2, q3 = _vec3(q, 'q')
+        q1, q2, q3 = vec3_floats(q, 'q')
         return np.array(self._jac(*self._wrist(q1, q2, q3)))
 
     def jdot_qd(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
@@ -372,8 +379,8 @@ class Puma3Arm:
         qd : np.ndarray
             (3,) joint rates [rad/s].
         """
-        q1, q2, q3 = _vec3(q, 'q')
-        qd1, qd2, qd3 = _vec3(qd, 'qd')
+        q1, q2, q3 = vec3_floats(q, 'q')
+        qd1, qd2, qd3 = vec3_floats(qd, 'qd')
         c1, s1, rho, zeta, u, w = self._wrist(q1, q2, q3)
         return np.array(_jdot_qd_floats(c1, s1, rho, zeta, u, w, qd1, qd2, qd3))
 
@@ -393,7 +400,7 @@ class Puma3Arm:
         UnreachablePoseError
             If ``x`` is out of reach or not finite (a `ValueError` too).
         """
-        px, py, pz = _vec3(x, 'x')
+        px, py, pz = vec3_floats(x, 'x')
         horizontal2 = px * px + py * py
         point = f'({px:.6g}, {py:.6g}, {pz:.6g}) m'
         if not all(math.isfinite(v) for v in (px, py, pz)):
@@ -497,7 +504,7 @@ class Puma3Arm:
         q : np.ndarray
             (3,) joint angles [rad].
         """
-        _, q2, q3 = _vec3(q, 'q')
+        _, q2, q3 = vec3_floats(q, 'q')
         m11, m12, m13, m22, m23, m33 = self._mcg(q2, q3, 0.0, 0.0, 0.0)[:6]
         return np.array(((m11, m12, m13), (m12, m22, m23), (m13, m23, m33)))
 
@@ -514,8 +521,8 @@ class Puma3Arm:
         qd : np.ndarray
             (3,) joint rates [rad/s].
         """
-        _, q2, q3 = _vec3(q, 'q')
-        qd1, qd2, qd3 = _vec3(qd, 'qd')
+        _, q2, q3 = vec3_floats(q, 'q')
+        qd1, qd2, qd3 = vec3_floats(qd, 'qd')
         dm2, dm3 = self._inertia_derivatives(q2, q3)
         qdv = np.array((qd1, qd2, qd3))
         mdot = qd2 * dm2 + qd3 * dm3
@@ -545,8 +552,8 @@ class Puma3Arm:
         qd : np.ndarray
             (3,) joint rates [rad/s].
         """
-        _, q2, q3 = _vec3(q, 'q')
-        qd1, qd2, qd3 = _vec3(qd, 'qd')
+        _, q2, q3 = vec3_floats(q, 'q')
+        qd1, qd2, qd3 = vec3_floats(qd, 'qd')
         return np.array(self._mcg(q2, q3, qd1, qd2, qd3)[6:9])
 
     def gravload(self, q: np.ndarray) -> np.ndarray:
@@ -557,7 +564,7 @@ class Puma3Arm:
         q : np.ndarray
             (3,) joint angles [rad].
         """
-        _, q2, q3 = _vec3(q, 'q')
+        _, q2, q3 = vec3_floats(q, 'q')
         g2, g3 = self._mcg(q2, q3, 0.0, 0.0, 0.0)[9:11]
         return np.array((0.0, g2, g3))
 
@@ -586,8 +593,8 @@ class Puma3Arm:
         qd : np.ndarray
             (3,) joint rates [rad/s].
         """
-        _, q2, q3 = _vec3(q, 'q')
-        qd1, qd2, qd3 = _vec3(qd, 'qd')
+        _, q2, q3 = vec3_floats(q, 'q')
+        qd1, qd2, qd3 = vec3_floats(qd, 'qd')
         m11, m12, m13, m22, m23, m33, cq1, cq2, cq3, g2, g3 = self._mcg(q2, q3, qd1, qd2, qd3)[:11]
         return (np.array(((m11, m12, m13), (m12, m22, m23), (m13, m23, m33))),
                 np.array((cq1, cq2, cq3)), np.array((0.0, g2, g3)))
@@ -611,10 +618,10 @@ class Puma3Arm:
             (3,) force the wrist centre exerts ON the environment, base frame [N];
             None means zero.
         """
-        q1, q2, q3 = _vec3(q, 'q')
-        qd1, qd2, qd3 = _vec3(qd, 'qd')
-        t1, t2, t3 = _vec3(tau, 'tau')
-        fx, fy, fz = (0.0, 0.0, 0.0) if f_ext is None else _vec3(f_ext, 'f_ext')
+        q1, q2, q3 = vec3_floats(q, 'q')
+        qd1, qd2, qd3 = vec3_floats(qd, 'qd')
+        t1, t2, t3 = vec3_floats(tau, 'tau')
+        fx, fy, fz = (0.0, 0.0, 0.0) if f_ext is None else vec3_floats(f_ext, 'f_ext')
         return np.array(self.accel_floats(q1, q2, q3, qd1, qd2, qd3, t1, t2, t3, fx, fy, fz))
 
     def task_state(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -627,14 +634,22 @@ class Puma3Arm:
         qd : np.ndarray
             (3,) joint rates [rad/s].
         """
-        q1, q2, q3 = _vec3(q, 'q')
-        qd1, qd2, qd3 = _vec3(qd, 'qd')
+        x1, x2, x3, v1, v2, v3 = self.task_state_floats(*vec3_floats(q, 'q'),
+                                                        *vec3_floats(qd, 'qd'))
+        return np.array((x1, x2, x3)), np.array((v1, v2, v3))
+
+    def task_state_floats(self, q1: float, q2: float, q3: float, qd1: float, qd2: float,
+                          qd3: float) -> tuple[float, float, float, float, float, float]:
+        """`task_state` on plain floats, for the control tick: (X [m], Xdot [m/s]) as 6 floats.
+
+        Arguments are q [rad] and qd [rad/s] component by component (no checks).
+        """
         c1, s1, rho, zeta, u, w = self._wrist(q1, q2, q3)
         # J = Rz(q1) B, B = [[-d23, zeta, w], [rho, 0, 0], [0, -rho, -u]]
         b1 = -_D23 * qd1 + zeta * qd2 + w * qd3
         b2 = rho * qd1
-        return (np.array((c1 * rho - s1 * _D23, s1 * rho + c1 * _D23, zeta)),
-                np.array((c1 * b1 - s1 * b2, s1 * b1 + c1 * b2, -rho * qd2 - u * qd3)))
+        return (c1 * rho - s1 * _D23, s1 * rho + c1 * _D23, zeta,
+                c1 * b1 - s1 * b2, s1 * b1 + c1 * b2, -rho * qd2 - u * qd3)
 
     def _trig(self, q1: float, q2: float, q3: float) -> tuple[
             float, float, float, float, float, float, float, float, float, float, float, float]:
@@ -670,9 +685,25 @@ class Puma3Arm:
         SingularPoseError
             At a singular pose (det J = 0); a `ValueError` too.
         """
-        q1, q2, q3 = _vec3(q, 'q')
-        qd1, qd2, qd3 = _vec3(qd, 'qd')
-        x1, x2, x3 = _vec3(xdd, 'xdd')
+        q1, q2, q3 = vec3_floats(q, 'q')
+        qd1, qd2, qd3 = vec3_floats(qd, 'qd')
+        x1, x2, x3 = vec3_floats(xdd, 'xdd')
+        f = None if f_ff is None else vec3_floats(f_ff, 'f_ff')
+        return np.array(self.task_torque_floats(q1, q2, q3, qd1, qd2, qd3, x1, x2, x3, f))
+
+    def task_torque_floats(self, q1: float, q2: float, q3: float, qd1: float, qd2: float,
+                           qd3: float, x1: float, x2: float, x3: float,
+                           f_ff: Sequence[float] | None = None) -> tuple[float, float, float]:
+        """`task_torque` on plain floats, for the control tick: tau (3 floats) [N m].
+
+        Arguments are q [rad], qd [rad/s] and the desired acceleration [m/s^2] component
+        by component, and the fed-forward force (fx, fy, fz) [N] or None (no shape checks).
+
+        Raises
+        ------
+        SingularPoseError
+            At a singular pose (det J = 0).
+        """
         s2, c2, s3, c3, s23, c23, c1, s1, rho, zeta, u, w = self._trig(q1, q2, q3)
         # a = xdd - Jdot qd
         j1, j2, j3 = _jdot_qd_floats(c1, s1, rho, zeta, u, w, qd1, qd2, qd3)
@@ -696,13 +727,13 @@ class Puma3Arm:
         t2 = m12 * y1 + m22 * y2 + m23 * y3 + cq2 + g2
         t3 = m13 * y1 + m23 * y2 + m33 * y3 + cq3 + g3
         if f_ff is not None:
-            fx, fy, fz = _vec3(f_ff, 'f_ff')
+            fx, fy, fz = f_ff
             fl1 = c1 * fx + s1 * fy
             fl2 = c1 * fy - s1 * fx
             t1 += rho * fl2 - _D23 * fl1
             t2 += zeta * fl1 - rho * fz
             t3 += w * fl1 - u * fz
-        return np.array((t1, t2, t3))
+        return t1, t2, t3
 
     def wrist_floats(self, q1: float, q2: float, q3: float) -> tuple[float, float, float]:
         """``fkine`` on plain floats, for the integrator's inner loop: (x, y, z) [m]."""
@@ -783,8 +814,8 @@ class Puma3Arm:
         qd : np.ndarray
             (3,) joint rates [rad/s].
         """
-        _, q2, q3 = _vec3(q, 'q')
-        a, b, c = _vec3(qd, 'qd')
+        _, q2, q3 = vec3_floats(q, 'q')
+        a, b, c = vec3_floats(qd, 'qd')
         m11, m12, m13, m22, m23, m33 = self._mcg(q2, q3, 0.0, 0.0, 0.0)[:6]
         return 0.5 * (m11 * a * a + m22 * b * b + m33 * c * c
                       + 2.0 * (m12 * a * b + m13 * a * c + m23 * b * c))
@@ -797,7 +828,7 @@ class Puma3Arm:
         q : np.ndarray
             (3,) joint angles [rad].
         """
-        _, q2, q3 = _vec3(q, 'q')
+        _, q2, q3 = vec3_floats(q, 'q')
         s2, c2 = math.sin(q2), math.cos(q2)
         s23, c23 = math.sin(q2 + q3), math.cos(q2 + q3)
         zeta2 = -(self._cx2 * s2 + self._cy2 * c2)
@@ -834,8 +865,8 @@ class Puma3Arm:
         SingularPoseError
             If the normalised |det J| is below `SINGULARITY_TOLERANCE` (a `ValueError` too).
         """
-        q_ = _vec3(q, 'q')
-        qd_ = _vec3(qd, 'qd')
+        q_ = vec3_floats(q, 'q')
+        qd_ = vec3_floats(qd, 'qd')
         qv, qdv = np.array(q_), np.array(qd_)
         c1, s1, rho, zeta, u, w = self._wrist(*q_)
         jl = self._jac(c1, s1, rho, zeta, u, w)

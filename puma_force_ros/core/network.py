@@ -102,6 +102,12 @@ class NetworkConfig:
 class NeuralCompensator:
     """The online-trained compensator; see the module docstring for the equations.
 
+    The weights live in one flat array (W1, b1, W2, b2 in that order; ``w1`` ... ``b2`` are
+    views of it) and so do their momentum terms and the gradient, so one tick's update is a
+    handful of whole-array operations on preallocated buffers instead of a dozen small
+    allocations per weight group. The arithmetic is the module docstring's, operation for
+    operation (the same roundings as forming each group separately).
+
     Parameters
     ----------
     config : NetworkConfig
@@ -111,13 +117,78 @@ class NeuralCompensator:
     def __init__(self, config: NetworkConfig = NetworkConfig()) -> None:
         self._config = config
         self._scale = np.repeat(np.asarray(config.input_scale), 3)
+        n_h = config.hidden_units
+        sizes = (N_INPUTS * n_h, n_h, n_h * N_OUTPUTS, N_OUTPUTS)
+        self._n_weights = sum(sizes)
+        # theta: the weights; step: the last momentum step dW; the next step and weights are
+        # formed in the spare buffers and copied in once found finite (so a refused update
+        # leaves the weights as they were); w1 ... b2 stay views of theta throughout
+        self._theta, self._step, self._grad = (np.zeros(self._n_weights) for _ in range(3))
+        self._spare_theta, self._spare_step = np.zeros(self._n_weights), np.zeros(self._n_weights)
+        self._layout = sizes
+        # gradient groups: x^T delta, delta, Y^T v, v (views of _grad)
+        self._g_w1, self._g_b1, self._g_w2, self._g_b2 = self._groups(self._grad)
+        self._w1, self._b1, self._w2, self._b2 = self._groups(self._theta)
+        a, b, c, _ = sizes
+        self._w1_flat, self._w2_flat = self._theta[:a], self._theta[a + b:a + b + c]
+        self._x = np.zeros(N_INPUTS)
+        self._x_column = self._x[:, None]
+        self._hidden = np.zeros(n_h)
+        self._hidden_column = self._hidden[:, None]
+        self._back = np.zeros(n_h)
+        self._out = np.zeros(N_OUTPUTS)
         self.resets = 0
         self.reset()
+
+    def _groups(self, flat: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Views (W1 (12, n_H), b1 (n_H,), W2 (n_H, 3), b2 (3,)) of a flat weight vector."""
+        n_h = self._config.hidden_units
+        a, b, c, _ = self._layout
+        return (flat[:a].reshape(N_INPUTS, n_h), flat[a:a + b],
+                flat[a + b:a + b + c].reshape(n_h, N_OUTPUTS), flat[a + b + c:])
+
 
     @property
     def config(self) -> NetworkConfig:
         """The settings this compensator was built with."""
         return self._config
+
+    # The weight groups [1] (views of the flat weights; assigning copies into them).
+    @property
+    def w1(self) -> np.ndarray:
+        """Input-to-hidden weights W1, (12, n_H)."""
+        return self._w1
+
+    @w1.setter
+    def w1(self, value: np.ndarray) -> None:
+        self._w1[...] = value
+
+    @property
+    def b1(self) -> np.ndarray:
+        """Hidden biases b1, (n_H,)."""
+        return self._b1
+
+    @b1.setter
+    def b1(self, value: np.ndarray) -> None:
+        self._b1[...] = value
+
+    @property
+    def w2(self) -> np.ndarray:
+        """Hidden-to-output weights W2, (n_H, 3)."""
+        return self._w2
+
+    @w2.setter
+    def w2(self, value: np.ndarray) -> None:
+        self._w2[...] = value
+
+    @property
+    def b2(self) -> np.ndarray:
+        """Output biases b2, (3,) [N]."""
+        return self._b2
+
+    @b2.setter
+    def b2(self, value: np.ndarray) -> None:
+        self._b2[...] = value
 
     def set_rates(self, learning_rate: float, momentum: float) -> None:
         """Change eta and mu live (validated like the configuration), keeping the weights."""
@@ -128,22 +199,15 @@ class NeuralCompensator:
     def reset(self) -> None:
         """Return to the initial weights and clear the momentum terms."""
         n_h = self._config.hidden_units
+        self._theta[:] = 0.0
+        self._step[:] = 0.0
         if self._config.init == 'random':
             rng = np.random.default_rng(self._config.seed)
             s = self._config.init_scale
-            self.w1 = rng.normal(0.0, s, (N_INPUTS, n_h))
-            self.b1 = rng.normal(0.0, s, n_h)
-            self.w2 = rng.normal(0.0, s, (n_h, N_OUTPUTS))
-            self.b2 = np.zeros(N_OUTPUTS)
-        else:
-            self.w1 = np.zeros((N_INPUTS, n_h))
-            self.b1 = np.zeros(n_h)
-            self.w2 = np.zeros((n_h, N_OUTPUTS))
-            self.b2 = np.zeros(N_OUTPUTS)
-        self._dw1 = np.zeros_like(self.w1)
-        self._db1 = np.zeros_like(self.b1)
-        self._dw2 = np.zeros_like(self.w2)
-        self._db2 = np.zeros_like(self.b2)
+            # drawn in the order W1, b1, W2 (b2 stays zero): the same numbers as ever
+            self._w1[...] = rng.normal(0.0, s, (N_INPUTS, n_h))
+            self._b1[...] = rng.normal(0.0, s, n_h)
+            self._w2[...] = rng.normal(0.0, s, (n_h, N_OUTPUTS))
 
     def inputs(
         self, x_c: np.ndarray, xd_d: np.ndarray, xdd_d: np.ndarray, f_e: np.ndarray
@@ -154,8 +218,8 @@ class NeuralCompensator:
 
     def forward(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Hidden outputs Y (n_H,) and the bounded output phi (3,) [N] for scaled input x."""
-        hidden = np.tanh(0.5 * (x @ self.w1 + self.b1))
-        phi = hidden @ self.w2 + self.b2
+        hidden = np.tanh(0.5 * (x @ self._w1 + self._b1))
+        phi = hidden @ self._w2 + self._b2
         limit = self._config.output_limit
         return hidden, np.clip(phi, -limit, limit)
 
@@ -165,35 +229,81 @@ class NeuralCompensator:
         Returns False, keeps the previous weights and counts a reset, when the new weights
         would not be finite (the compensator never runs away into NaN).
         """
+        g = self._grad
+        delta = np.multiply(0.5 * (1.0 - hidden * hidden), self._w2 @ v, out=self._g_b1)
+        np.multiply(np.asarray(x)[:, None], delta, out=self._g_w1)
+        np.multiply(np.asarray(hidden)[:, None], v, out=self._g_w2)
+        self._g_b2[:] = v
+        return self._apply(g)
+
+    def _apply(self, g: np.ndarray) -> bool:
+        """dW = eta g + mu dW, W += dW for the flat gradient ``g``, refused if not finite."""
         eta, mu = self._config.learning_rate, self._config.momentum
-        delta = 0.5 * (1.0 - hidden * hidden) * (self.w2 @ v)
-        dw2 = eta * np.outer(hidden, v) + mu * self._dw2
-        db2 = eta * v + mu * self._db2
-        dw1 = eta * np.outer(x, delta) + mu * self._dw1
-        db1 = eta * delta + mu * self._db1
-        w1, b1, w2, b2 = self.w1 + dw1, self.b1 + db1, self.w2 + dw2, self.b2 + db2
-        if not (
-            np.isfinite(w1).all()
-            and np.isfinite(b1).all()
-            and np.isfinite(w2).all()
-            and np.isfinite(b2).all()
-        ):
+        step, theta = self._spare_step, self._spare_theta
+        # eta * g + mu * dW, in that order of operations (each product rounded, then summed)
+        np.multiply(g, eta, out=step)
+        step += np.multiply(self._step, mu, out=theta)
+        np.add(self._theta, step, out=theta)
+        if not np.isfinite(theta).all():
             self.resets += 1
-            self._dw1[:] = 0.0
-            self._db1[:] = 0.0
-            self._dw2[:] = 0.0
-            self._db2[:] = 0.0
+            self._step[:] = 0.0
             return False
-        self.w1, self.b1, self.w2, self.b2 = w1, b1, w2, b2
-        self._dw1, self._db1, self._dw2, self._db2 = dw1, db1, dw2, db2
+        self._theta[:] = theta
+        self._step[:] = step
         return True
+
+    def tick(self, x_c: tuple[float, float, float], xd_d: tuple[float, float, float],
+             xdd_d: tuple[float, float, float], f_e: tuple[float, float, float],
+             v: tuple[float, float, float]) -> tuple[float, float, float]:
+        """`inputs`, `forward` and `update` of one control tick on preallocated buffers.
+
+        Parameters
+        ----------
+        x_c, xd_d, xdd_d : tuple of 3 floats
+            X_c [m], Xdot_d [m/s], Xddot_d [m/s^2].
+        f_e : tuple of 3 floats
+            Measured F_e [N].
+        v : tuple of 3 floats
+            The training signal [N].
+
+        Returns
+        -------
+        tuple of 3 floats
+            phi [N], computed before the update (as `forward` then `update` would).
+        """
+        x, hidden, back = self._x, self._hidden, self._back
+        x[:] = (*x_c, *xd_d, *xdd_d, *f_e)
+        x *= self._scale
+        # Y = tanh(0.5 (x W1 + b1))
+        np.matmul(x, self._w1, out=hidden)
+        hidden += self._b1
+        hidden *= 0.5
+        np.tanh(hidden, out=hidden)
+        out = np.matmul(hidden, self._w2, out=self._out)
+        out += self._b2
+        limit = self._config.output_limit
+        p1, p2, p3 = out.tolist()
+        phi = (min(max(p1, -limit), limit), min(max(p2, -limit), limit),
+               min(max(p3, -limit), limit))
+        # delta = 0.5 (1 - Y^2) * (W2 v), straight into the b1 group of the gradient
+        g_v = self._g_b2
+        g_v[:] = v
+        np.multiply(hidden, hidden, out=back)
+        np.subtract(1.0, back, out=back)
+        back *= 0.5
+        delta = np.multiply(back, np.matmul(self._w2, g_v, out=self._g_b1), out=self._g_b1)
+        np.multiply(self._x_column, delta, out=self._g_w1)
+        np.multiply(self._hidden_column, g_v, out=self._g_w2)
+        self._apply(self._grad)
+        return phi
 
     def weight_norms(self) -> np.ndarray:
         """Frobenius norms (3,) of [W1, W2, (b1, b2)]."""
-        return np.array(
-            [
-                np.linalg.norm(self.w1),
-                np.linalg.norm(self.w2),
-                math.sqrt(float(self.b1 @ self.b1 + self.b2 @ self.b2)),
-            ]
-        )
+        return np.array(self.weight_norm_floats())
+
+    def weight_norm_floats(self) -> tuple[float, float, float]:
+        """`weight_norms` as floats: sqrt of the sum of squares, as ``np.linalg.norm``."""
+        w1, w2 = self._w1_flat, self._w2_flat
+        b1, b2 = self._b1, self._b2
+        return (math.sqrt(w1.dot(w1)), math.sqrt(w2.dot(w2)),
+                math.sqrt(float(b1 @ b1 + b2 @ b2)))
