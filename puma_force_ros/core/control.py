@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -44,6 +45,7 @@ from puma_force_ros.schema import SHARED, choices, default
 __all__ = [
     'CONTROLLER_KINDS',
     'ControllerConfig',
+    'ControllerFloats',
     'ControllerOutput',
     'ForcePositionController',
     'Gains',
@@ -268,6 +270,33 @@ class ControllerOutput:
     weight_norms: np.ndarray
 
 
+Floats3 = tuple[float, float, float]
+
+
+class ControllerFloats(NamedTuple):
+    """`ControllerOutput` as 3-tuples of plain floats (`ForcePositionController.step_floats`).
+
+    Same fields, order and units as `ControllerOutput`.
+    """
+
+    tau: Floats3
+    x: Floats3
+    xd: Floats3
+    x_c: Floats3
+    dx: Floats3
+    force_error: Floats3
+    v: Floats3
+    phi: Floats3
+    weight_norms: Floats3
+
+
+# Building the named tuple through tuple.__new__ skips its keyword-aware __new__ (as in
+# core.model), on the controller's once-per-tick path.
+def _new_floats(fields: tuple[Floats3, ...]) -> ControllerFloats:
+    out: ControllerFloats = tuple.__new__(ControllerFloats, fields)
+    return out
+
+
 class ForcePositionController:
     """The controller of eqs. (9)-(10), (15) and (31)-(39), stepped once per T_e.
 
@@ -327,6 +356,17 @@ class ForcePositionController:
         self, q: np.ndarray, qd: np.ndarray, f_e: np.ndarray, ref: ReferenceSample
     ) -> ControllerOutput:
         """One control tick from the tick's joint state, measured force and reference.
+
+        `step_floats` with every signal as an array (3,); see there.
+        """
+        return ControllerOutput(*map(np.array, self.step_floats(q, qd, f_e, ref)))
+
+    def step_floats(
+        self, q: np.ndarray, qd: np.ndarray, f_e: np.ndarray, ref: ReferenceSample
+    ) -> ControllerFloats:
+        """One control tick from the tick's joint state, measured force and reference.
+
+        The same tick as `step` (which wraps it), its signals as 3-tuples of floats.
 
         Parameters
         ----------
@@ -389,6 +429,4 @@ class ForcePositionController:
         tau = arm.task_torque_floats(
             *q_f, *qd_f, *((ui + pi) / md for ui, pi in zip(u_f, phi)),
             f_e_f if cfg.feedforward else None)
-        return ControllerOutput(
-            np.array(tau), np.array(x), np.array(xd), np.array(x_c_f), np.array(dx_f),
-            np.array(force_error_f), np.array(v_f), np.array(phi), np.array(weight_norms))
+        return _new_floats((tau, x, xd, x_c_f, dx_f, force_error_f, v_f, phi, weight_norms))

@@ -130,14 +130,24 @@ class EllipsePath(Path):
     sin_amplitude_m: np.ndarray
     period_s: float
     ramp_s: float = 0.0
+    # (c, a, b) as rows of plain floats for `sample`, set in __post_init__.
+    _floats: tuple[tuple[float, float, float], ...] = field(
+        init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not self.period_s > 0.0:
             raise ConfigurationError(f'path period_s must be positive, got {self.period_s} s.')
         if not (math.isfinite(self.ramp_s) and self.ramp_s >= 0.0):
             raise ConfigurationError(f'path ramp_s must be >= 0, got {self.ramp_s} s.')
-        for name in ('center_m', 'cos_amplitude_m', 'sin_amplitude_m'):
-            object.__setattr__(self, name, np.asarray(getattr(self, name), dtype=float))
+        names = ('center_m', 'cos_amplitude_m', 'sin_amplitude_m')
+        for name in names:
+            value = np.asarray(getattr(self, name), dtype=float)
+            if value.shape != (3,):
+                raise ConfigurationError(
+                    f'path {name} must be a 3-vector [m], got an array of shape {value.shape}.')
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, '_floats',
+                           tuple(tuple(getattr(self, name).tolist()) for name in names))
 
     def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         w = 2.0 * math.pi / self.period_s
@@ -150,12 +160,16 @@ class EllipsePath(Path):
         else:
             theta, rate, accel = w * (t - 0.5 * tr), w, 0.0
         c, s = math.cos(theta), math.sin(theta)
-        a, b = self.cos_amplitude_m, self.sin_amplitude_m
-        x = self.center_m + a * c + b * s
-        tangent = b * c - a * s
-        xd = rate * tangent
-        xdd = accel * tangent - (rate * rate) * (a * c + b * s)
-        return x, xd, xdd
+        # per axis on floats (numpy's per-call cost on 3-vectors is the larger part of the
+        # sample): x = c_m + a cos + b sin, tangent = b cos - a sin, in the vector order
+        rate2 = rate * rate
+        x, xd, xdd = [], [], []
+        for ci, ai, bi in zip(*self._floats):
+            tangent = bi * c - ai * s
+            x.append(ci + ai * c + bi * s)
+            xd.append(rate * tangent)
+            xdd.append(accel * tangent - rate2 * (ai * c + bi * s))
+        return np.array(x), np.array(xd), np.array(xdd)
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+import math
 
 import numpy as np
 
@@ -32,6 +33,28 @@ __all__ = ['SIGNALS', 'SimulationResult', 'TickLoop', 'simulate']
 # name -> (shape per sample, unit) of every recorded signal (the graph's signal table)
 SIGNALS: dict[str, tuple[tuple[int, ...], str]] = {
     s.name: (s.shape, s.unit) for s in graph.SIGNALS}
+
+
+# The signals in the order `simulate` writes them into a tick's row, and their columns.
+_RECORDED = ('q', 'qd', 'f_e', 'normal', 'stiffness', 'penetration', 'f_meas', 'x_d', 'xd_d',
+             'xdd_d', 'f_d', 'x', 'xd', 'x_c', 'dx', 'force_error', 'v', 'phi', 'weight_norms',
+             'tau_command', 'tau')
+
+
+def _columns() -> tuple[dict[str, tuple[int, int]], int]:
+    """{signal: (first, last + 1) column} of a row of `_RECORDED`, and the row's width."""
+    if sorted(_RECORDED) != sorted(SIGNALS):
+        raise RuntimeError('simulate must record every signal of the graph once; '
+                           f'records {_RECORDED}, the graph has {tuple(SIGNALS)}.')
+    columns, start = {}, 0
+    for name in _RECORDED:
+        width = math.prod(SIGNALS[name][0])
+        columns[name] = (start, start + width)
+        start += width
+    return columns, start
+
+
+_COLUMNS, _WIDTH = _columns()
 
 
 @dataclass(init=False, eq=False)
@@ -165,38 +188,28 @@ def simulate(
     plant, sensor, ctrl, reference = loop.plant, loop.sensor, loop.controller, loop.reference
     n = scenario.ticks
     te = scenario.control_period_s
-    out = {name: np.zeros((n, *shape)) for name, (shape, _) in SIGNALS.items()}
+    # One row of floats per tick, the signals side by side in the order of _RECORDED (a
+    # single assignment per tick instead of one per signal), split into signals at the end.
+    table = np.empty((n, _WIDTH))
     t = np.arange(n) * te
     every = max(1, n // 100)
     for k in range(n):
         tk = loop.tick_time(k)
+        q, qd = plant.q, plant.qd
         contact = plant.contact()
         f_meas = sensor.measure(contact.force)
         ref = reference.sample(tk)
-        o = ctrl.step(plant.q, plant.qd, f_meas, ref)
-        out['q'][k] = plant.q
-        out['qd'][k] = plant.qd
-        out['f_e'][k] = contact.force
-        out['normal'][k] = contact.normal
-        out['stiffness'][k] = contact.stiffness_n_per_m
-        out['penetration'][k] = contact.penetration_m
-        out['f_meas'][k] = f_meas
-        out['x_d'][k] = ref.x_d
-        out['xd_d'][k] = ref.xd_d
-        out['xdd_d'][k] = ref.xdd_d
-        out['f_d'][k] = ref.f_d
-        out['x'][k] = o.x
-        out['xd'][k] = o.xd
-        out['x_c'][k] = o.x_c
-        out['dx'][k] = o.dx
-        out['force_error'][k] = o.force_error
-        out['v'][k] = o.v
-        out['phi'][k] = o.phi
-        out['weight_norms'][k] = o.weight_norms
-        out['tau_command'][k] = o.tau
-        out['tau'][k] = plant.advance(o.tau, te)
+        o = ctrl.step_floats(q, qd, f_meas, ref)
+        tau = plant.advance(o.tau, te)
+        table[k] = (*q.tolist(), *qd.tolist(), *contact.force.tolist(),
+                    *contact.normal.tolist(), contact.stiffness_n_per_m, contact.penetration_m,
+                    *f_meas.tolist(), *ref.x_d.tolist(), *ref.xd_d.tolist(),
+                    *ref.xdd_d.tolist(), *ref.f_d.tolist(), *o.x, *o.xd, *o.x_c, *o.dx,
+                    *o.force_error, *o.v, *o.phi, *o.weight_norms, *o.tau, *tau.tolist())
         if progress is not None and k % every == 0:
             progress(k, n)
     if progress is not None:
         progress(n, n)
+    out = {name: np.ascontiguousarray(table[:, a:b]).reshape(n, *SIGNALS[name][0])
+           for name, (a, b) in _COLUMNS.items()}
     return SimulationResult(scenario, t, out, plant.saturations)
