@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -108,3 +110,54 @@ def test_rates_change_live_and_keep_the_weights():
     np.testing.assert_array_equal(net.w1, w1)
     with pytest.raises(ConfigurationError, match='momentum'):
         net.set_rates(0.01, 1.5)
+
+
+def test_fused_tick_equals_inputs_forward_update():
+    # the controller's once-per-tick path is the three public steps, bit for bit
+    config = NetworkConfig(init='random', seed=9, init_scale=0.4, learning_rate=0.05)
+    fused, plain = NeuralCompensator(config), NeuralCompensator(config)
+    rng = np.random.default_rng(3)
+    for k in range(60):
+        x_c, xd_d, xdd_d, f_e, v = (tuple(rng.normal(size=3).tolist()) for _ in range(5))
+        if k == 30:
+            v = (math.inf, 0.0, 0.0)  # a refused update: weights kept, momentum cleared
+        phi = fused.tick(x_c, xd_d, xdd_d, f_e, v)
+        x = plain.inputs(np.array(x_c), np.array(xd_d), np.array(xdd_d), np.array(f_e))
+        hidden, phi_plain = plain.forward(x)
+        plain.update(x, hidden, np.array(v))
+        assert phi == tuple(phi_plain.tolist())
+        np.testing.assert_array_equal(_flat(fused), _flat(plain))
+        assert fused.weight_norm_floats() == tuple(plain.weight_norms().tolist())
+    assert fused.resets == plain.resets == 1
+    assert np.abs(_flat(fused) - _flat(NeuralCompensator(config))).max() > 0.0
+
+
+def test_weight_assignment_writes_through_to_the_network():
+    net = NeuralCompensator(NetworkConfig(init='zero'))
+    net.w2 = np.ones((6, 3))
+    x = np.ones(12)
+    net.w1 = np.full((12, 6), 0.1)
+    hidden, phi = net.forward(x)
+    np.testing.assert_allclose(hidden, np.tanh(0.5 * 1.2) * np.ones(6), rtol=1e-15)
+    np.testing.assert_allclose(phi, 6 * np.tanh(0.6) * np.ones(3), rtol=1e-14)
+    with pytest.raises(ValueError):
+        net.b1 = np.zeros(5)
+
+
+def test_a_copy_is_an_independent_network_in_the_same_state():
+    import copy
+    import pickle
+
+    net = NeuralCompensator(NetworkConfig(init='random', seed=2))
+    x, v = np.linspace(-1.0, 1.0, 12), np.array([1.0, -2.0, 0.5])
+    net.update(x, net.forward(x)[0], v)
+    for duplicate in (copy.deepcopy, lambda n: pickle.loads(pickle.dumps(n))):
+        twin = duplicate(net)
+        np.testing.assert_array_equal(_flat(twin), _flat(net))
+        for a in (net, twin):
+            a.update(x, a.forward(x)[0], v)
+        np.testing.assert_array_equal(_flat(twin), _flat(net))  # the momentum came along
+        twin.b2[:] = 7.0
+        assert not np.array_equal(net.b2, twin.b2)
+        np.testing.assert_allclose(twin.forward(x)[1] - net.forward(x)[1], 7.0 - net.b2,
+                                   rtol=1e-14)

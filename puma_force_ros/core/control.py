@@ -390,12 +390,12 @@ class ForcePositionController:
         cfg, g = self._config, self._config.gains
         te = cfg.control_period_s
         arm = self._arm
-        q_f = vec3_floats(q, 'q')
-        qd_f = vec3_floats(qd, 'qd')
+        q1, q2, q3 = vec3_floats(q, 'q')
+        qd1, qd2, qd3 = vec3_floats(qd, 'qd')
         f_e_f = vec3_floats(f_e, 'f_e')
         x_d, xd_d, xdd_d, f_d = (ref.x_d.tolist(), ref.xd_d.tolist(), ref.xdd_d.tolist(),
                                  ref.f_d.tolist())
-        x1, x2, x3, v1, v2, v3 = arm.task_state_floats(*q_f, *qd_f)
+        x1, x2, x3, v1, v2, v3 = arm.task_state_floats(q1, q2, q3, qd1, qd2, qd3)
         x, xd = (x1, x2, x3), (v1, v2, v3)
 
         md, kv, kp, ki_te = g.md, g.kv, g.kp, g.ki * te
@@ -426,7 +426,8 @@ class ForcePositionController:
         else:
             phi = weight_norms = (0.0, 0.0, 0.0)
 
-        tau = arm.task_torque_floats(
-            *q_f, *qd_f, *((ui + pi) / md for ui, pi in zip(u_f, phi)),
-            f_e_f if cfg.feedforward else None)
+        # Xddot the law asks for: M_d^-1 (U + phi)
+        a1, a2, a3 = ((ui + pi) / md for ui, pi in zip(u_f, phi))
+        tau = arm.task_torque_floats(q1, q2, q3, qd1, qd2, qd3, a1, a2, a3,
+                                     f_e_f if cfg.feedforward else None)
         return _new_floats((tau, x, xd, x_c_f, dx_f, force_error_f, v_f, phi, weight_norms))

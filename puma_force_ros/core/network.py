@@ -18,8 +18,10 @@ small random initialisation is offered as well.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 import math
+from typing import Any
 
 import numpy as np
 
@@ -140,6 +142,18 @@ class NeuralCompensator:
         self.resets = 0
         self.reset()
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Settings, weights, momentum and reset count (copies and pickles rebuild the
+        views of the flat buffers, which a plain copy of the attributes would not)."""
+        return {'config': self._config, 'theta': self._theta.copy(),
+                'step': self._step.copy(), 'resets': self.resets}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(state['config'])  # type: ignore[misc]  # the buffers and their views
+        self._theta[:] = state['theta']
+        self._step[:] = state['step']
+        self.resets = int(state['resets'])
+
     def _groups(self, flat: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Views (W1 (12, n_H), b1 (n_H,), W2 (n_H, 3), b2 (3,)) of a flat weight vector."""
         n_h = self._config.hidden_units
@@ -252,18 +266,17 @@ class NeuralCompensator:
         self._step[:] = step
         return True
 
-    def tick(self, x_c: tuple[float, float, float], xd_d: tuple[float, float, float],
-             xdd_d: tuple[float, float, float], f_e: tuple[float, float, float],
-             v: tuple[float, float, float]) -> tuple[float, float, float]:
+    def tick(self, x_c: Sequence[float], xd_d: Sequence[float], xdd_d: Sequence[float],
+             f_e: Sequence[float], v: Sequence[float]) -> tuple[float, float, float]:
         """`inputs`, `forward` and `update` of one control tick on preallocated buffers.
 
         Parameters
         ----------
-        x_c, xd_d, xdd_d : tuple of 3 floats
+        x_c, xd_d, xdd_d : sequence of 3 floats
             X_c [m], Xdot_d [m/s], Xddot_d [m/s^2].
-        f_e : tuple of 3 floats
+        f_e : sequence of 3 floats
             Measured F_e [N].
-        v : tuple of 3 floats
+        v : sequence of 3 floats
             The training signal [N].
 
         Returns

@@ -26,6 +26,7 @@ The inner loop runs either in plain Python floats or in the compiled C kernel of
 from __future__ import annotations
 
 from bisect import bisect_right
+from collections.abc import Sequence
 from dataclasses import dataclass
 import math
 
@@ -183,7 +184,7 @@ class Plant:
             self.saturations += 1
         return clipped
 
-    def advance(self, tau: np.ndarray, duration_s: float) -> np.ndarray:
+    def advance(self, tau: np.ndarray | Sequence[float], duration_s: float) -> np.ndarray:
         """Hold ``tau`` (3,) [N m] for ``duration_s`` [s]; returns the torque applied.
 
         Raises
