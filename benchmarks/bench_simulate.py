@@ -9,12 +9,14 @@
    own worker process and the workers take turns, one run each per round, so a load that
    comes and goes on a shared machine falls on all of them alike. Median of the repeats.
 2. Whole process: ``python -m puma_force_ros.simulate --scenario tilted_circle_robust``
-   from start to exit for the same variants, in turns, median; plus one first run with an
-   empty kernel cache (the one-off compile included).
+   from start to exit for the same variants, in turns, median, with Python's byte-code
+   caches written as for an installed package (one uncounted round first); plus one first
+   run with an empty kernel cache (the one-off compile included).
 3. Grid (unless ``--no-grid``): every shipped scenario x {rk4, semi_implicit_euler} x
    {classical, neural}, compiled and Python, median of the repeats.
 4. Accuracy: on the robust circle and the robust wall (neural), the largest deviation of
    X [m] and F_e [N] of RK4 and semi-implicit Euler at 1 ms from RK4 at 0.1 ms.
+5. Where a tick goes: the headline loop with a clock around each call (``tick_parts``).
 
 Also records that both paths give the same signals on the headline run. Results go to
 benchmarks/results/simulate.json.
@@ -163,16 +165,28 @@ def same_signals(variants: dict[str, dict[str, str]], config: tuple[str, str, st
                for k, v in runs['python'].items())
 
 
+def _with_bytecode(env: dict[str, str]) -> dict[str, str]:
+    """``env`` letting Python write its byte-code caches, as an installed package has them
+    (with PYTHONDONTWRITEBYTECODE set every process would compile the package anew)."""
+    out = dict(env)
+    out.pop('PYTHONDONTWRITEBYTECODE', None)
+    return out
+
+
 def process_times(variants: dict[str, dict[str, str]], repeats: int) -> dict[str, list[float]]:
-    """Whole-process wall times [s] of the simulate command, the variants taking turns."""
+    """Whole-process wall times [s] of the simulate command, the variants taking turns.
+
+    One uncounted round first writes each variant's byte-code caches (`_with_bytecode`).
+    """
     cmd = [sys.executable, '-m', 'puma_force_ros.simulate', '--scenario', HEADLINE]
     out: dict[str, list[float]] = {label: [] for label in variants}
-    for _ in range(repeats):
+    for round_ in range(repeats + 1):
         for label, env in variants.items():
             t0 = time.perf_counter()
-            subprocess.run(cmd, env=env, cwd=env['PYTHONPATH'], check=True,
+            subprocess.run(cmd, env=_with_bytecode(env), cwd=env['PYTHONPATH'], check=True,
                            capture_output=True)
-            out[label].append(time.perf_counter() - t0)
+            if round_:
+                out[label].append(time.perf_counter() - t0)
     return out
 
 
@@ -180,7 +194,7 @@ def cold_start_time(variants: dict[str, dict[str, str]]) -> float:
     """One simulate command with an empty kernel cache: the first run, compile included."""
     cmd = [sys.executable, '-m', 'puma_force_ros.simulate', '--scenario', HEADLINE]
     with tempfile.TemporaryDirectory() as cache:
-        env = dict(variants['compiled'], PUMA_FORCE_ROS_CACHE_DIR=cache)
+        env = dict(_with_bytecode(variants['compiled']), PUMA_FORCE_ROS_CACHE_DIR=cache)
         t0 = time.perf_counter()
         subprocess.run(cmd, env=env, cwd=env['PYTHONPATH'], check=True, capture_output=True)
         return time.perf_counter() - t0
@@ -253,6 +267,12 @@ def main() -> int:
                 print(f'{name:30s} {integrator:20s} {kind:9s} ' + '  '.join(
                     f'{label} {row[label]["realtime_factor"]:6.1f}x' for label in per_variant))
     acc = accuracy()
+    parts = tick_parts(args.repeats)
+    per_tick = 1e6 * head['compiled']['wall_s_median'] / (sim_s / 0.005)
+    print(f'one tick of {per_tick:.1f} us (compiled, median), by call [us]: '
+          + ', '.join(f'{k} {v:.1f}' for k, v in parts.items())
+          + ' (the controller includes the network)')
+    info['loadavg_at_end'] = [round(x, 2) for x in os.getloadavg()]
     path = write_result('simulate', {
         'machine': info, 'control_period_s': 0.005, 'plant_step_s': 0.001,
         'repeats': args.repeats, 'baseline_revision': args.baseline,
@@ -260,7 +280,12 @@ def main() -> int:
                      'sim_s': sim_s, 'compute': head, 'speedup_over_baseline': ratios,
                      'compiled_vs_python_max_abs_difference': diff},
         'whole_process': {'command': f'python -m puma_force_ros.simulate --scenario {HEADLINE}',
-                          'warm': proc, 'first_run_empty_kernel_cache_s': cold},
+                          'warm': proc, 'first_run_empty_kernel_cache_s': cold,
+                          'bytecode': 'cached (PYTHONDONTWRITEBYTECODE unset, one uncounted '
+                                      'round writes the caches)'},
+        'tick_us': {'median_compiled': per_tick, 'by_call_best': parts,
+                    'note': 'controller includes network; the rest of a tick is the loop '
+                            'and the recording of the signals'},
         'grid': rows, 'accuracy': acc})
     print(f'wrote {path}')
     return 0
@@ -295,6 +320,64 @@ def accuracy() -> list[dict[str, object]]:
             print(f'accuracy {name:22s} {integrator:20s} 1 ms vs RK4 0.1 ms: '
                   f'|dX| <= {1e6 * dx:.3g} um, |dF_e| <= {df:.3g} N')
     return rows
+
+
+def tick_parts(repeats: int) -> dict[str, float]:
+    """Where one tick of the headline run goes: mean time [us] of each call of the loop.
+
+    The loop of ``simulate`` written out with a clock around each call (this tree, default
+    kernel), best of ``repeats`` runs per part; 'network' is the compensator's share of the
+    controller (its forward pass, update and weight norms).
+    """
+    import dataclasses
+
+    from puma_force_ros.core.scenario import build_scenario
+    from puma_force_ros.core.simulator import TickLoop
+    from puma_force_ros.parameters import scenario_parameters
+
+    base = build_scenario(scenario_parameters(HEADLINE))
+    scenario = dataclasses.replace(
+        base, plant=dataclasses.replace(base.plant, integrator='rk4', step_s=0.001))
+    clock = time.perf_counter
+    best: dict[str, float] = {}
+    for _ in range(repeats + 1):  # the first run warms up
+        loop = TickLoop(scenario)
+        plant, sensor, ctrl, reference = loop.plant, loop.sensor, loop.controller, loop.reference
+        net = ctrl.network
+        spent = dict.fromkeys(('contact', 'sensor', 'reference', 'controller', 'network',
+                               'plant advance'), 0.0)
+        if net is not None:
+            tick, norms = net.tick, net.weight_norm_floats
+
+            def timed(fn, spent=spent):  # noqa: ANN001, ANN202
+                def call(*args):  # noqa: ANN002, ANN202
+                    t0 = clock()
+                    out = fn(*args)
+                    spent['network'] += clock() - t0
+                    return out
+                return call
+
+            net.tick, net.weight_norm_floats = timed(tick), timed(norms)
+        n, te = scenario.ticks, scenario.control_period_s
+        for k in range(n):
+            t0 = clock()
+            contact = plant.contact()
+            t1 = clock()
+            f_meas = sensor.measure(contact.force)
+            t2 = clock()
+            ref = reference.sample(loop.tick_time(k))
+            t3 = clock()
+            o = ctrl.step_floats(plant.q, plant.qd, f_meas, ref)
+            t4 = clock()
+            plant.advance(o.tau, te)
+            t5 = clock()
+            for name, dt in (('contact', t1 - t0), ('sensor', t2 - t1), ('reference', t3 - t2),
+                             ('controller', t4 - t3), ('plant advance', t5 - t4)):
+                spent[name] += dt
+        for name, total in spent.items():
+            us = 1e6 * total / n
+            best[name] = min(best.get(name, us), us)
+    return best
 
 
 def _durations(names: list[str]) -> dict[str, float]:
