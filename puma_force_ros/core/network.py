@@ -120,19 +120,21 @@ class NeuralCompensator:
         self._config = config
         self._scale = np.repeat(np.asarray(config.input_scale), 3)
         n_h = config.hidden_units
-        sizes = (N_INPUTS * n_h, n_h, n_h * N_OUTPUTS, N_OUTPUTS)
-        self._n_weights = sum(sizes)
-        # theta: the weights; step: the last momentum step dW; the next step and weights are
-        # formed in the spare buffers and copied in once found finite (so a refused update
-        # leaves the weights as they were); w1 ... b2 stay views of theta throughout
-        self._theta, self._step, self._grad = (np.zeros(self._n_weights) for _ in range(3))
-        self._spare_theta, self._spare_step = np.zeros(self._n_weights), np.zeros(self._n_weights)
-        self._layout = sizes
-        # gradient groups: x^T delta, delta, Y^T v, v (views of _grad)
-        self._g_w1, self._g_b1, self._g_w2, self._g_b2 = self._groups(self._grad)
+        self._layout = (N_INPUTS * n_h, n_h, n_h * N_OUTPUTS, N_OUTPUTS)
+        size = sum(self._layout)
+        # theta: the weights; step: the last momentum step dW; grad: this tick's gradient.
+        # The next step and weights are formed in the spare buffers and copied in once found
+        # finite (a refused update leaves the weights as they were), so w1 ... b2 stay views
+        # of theta throughout.
+        self._theta, self._step, self._grad = np.zeros(size), np.zeros(size), np.zeros(size)
+        self._spare_theta, self._spare_step = np.zeros(size), np.zeros(size)
         self._w1, self._b1, self._w2, self._b2 = self._groups(self._theta)
-        a, b, c, _ = sizes
+        a, b, c, _ = self._layout
         self._w1_flat, self._w2_flat = self._theta[:a], self._theta[a + b:a + b + c]
+        # gradient groups x^T delta, delta, Y^T v, v
+        self._g_w1, self._g_b1, self._g_w2, self._g_b2 = self._groups(self._grad)
+        # the tick's input, hidden outputs (also as columns, for the outer products),
+        # 0.5 (1 - Y^2) and output
         self._x = np.zeros(N_INPUTS)
         self._x_column = self._x[:, None]
         self._hidden = np.zeros(n_h)
