@@ -131,6 +131,14 @@ def test_ellipse_is_the_papers_circle_with_exact_derivatives():
     _check_derivatives(path, np.linspace(0.1, 7.9, 9))
 
 
+@pytest.mark.parametrize('bad', ['center_m', 'cos_amplitude_m', 'sin_amplitude_m'])
+def test_ellipse_refuses_vectors_that_are_not_3_long(bad):
+    vectors = {'center_m': np.zeros(3), 'cos_amplitude_m': np.ones(3),
+               'sin_amplitude_m': np.ones(3), bad: np.ones(2)}
+    with pytest.raises(ConfigurationError, match=bad):
+        EllipsePath(**vectors, period_s=8.0)
+
+
 def test_surface_sweep_stays_on_the_surface_and_stops_at_b():
     surface = SineSurface()
     path = SurfaceSweepPath(surface, np.array([0.175, 0.3, 0.2]), 0.5, 0.05)

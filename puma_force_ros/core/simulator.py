@@ -10,7 +10,9 @@ One control tick k (t_k = k T_e), in the order the lockstep graph executes it:
 5. plant: integrate from t_k to t_k+1 holding the torque.
 
 ``TickLoop`` holds the four core objects and performs exactly these steps; the nodes wrap the
-same objects, so a lockstep graph run reproduces ``simulate`` sample for sample.
+same objects, so a lockstep graph run reproduces ``simulate`` sample for sample. (``simulate``
+asks the controller for ``step_floats``, the controller node for ``step``, which is the same
+call returned as arrays.)
 """
 
 from __future__ import annotations
