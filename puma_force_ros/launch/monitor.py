@@ -46,6 +46,11 @@ class RunMonitor:
     namespace : str
         The graph's namespace: the monitor joins it with the nodes' remapping of /clock, and
         keeps only the /diagnostics statuses of its nodes.
+    follow_status : bool
+        Subscribe to the plant's status at once (else only when `follow_status` is called:
+        the plant holds tick 0 until that subscription is matched, which is how the launcher
+        starts the plant together with the other nodes yet lets it tick only once the
+        monitor is matched with every publisher).
 
     Attributes
     ----------
@@ -64,7 +69,7 @@ class RunMonitor:
     NON_PLANT_TOPICS = tuple(t for t in SIGNAL_TOPICS if graph.topic(t).publisher != 'plant')
 
     def __init__(self, scenario: Scenario, domain_id: int, signals: bool = True,
-                 namespace: str = '/') -> None:
+                 namespace: str = '/', follow_status: bool = True) -> None:
         import rclpy
         from rclpy.context import Context
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -107,11 +112,12 @@ class RunMonitor:
         # Volatile, as the plant offers it (no state of an earlier run may reach this one):
         # the plant announces its first state only once this subscription is matched
         # (its wait_for_status_subscribers).
-        latched = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.VOLATILE)
-        status = graph.topic('plant/status').ros_name
-        self._status_sub = self.node.create_subscription(DiagnosticStatus, status, noop,
-                                                         latched)
+        self._status_qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                                      durability=DurabilityPolicy.VOLATILE)
+        self._status_type = DiagnosticStatus
+        self._status_sub: Any = None
+        if follow_status:
+            self.follow_status()
         self._subs = [
             (topic, self.node.create_subscription(types[topic], topic, noop, deep))
             for topic in (self.SIGNAL_TOPICS if signals else ())
@@ -126,6 +132,13 @@ class RunMonitor:
                                                         deep, raw=True)
         self._diag_sub = self.node.create_subscription(DiagnosticArray, '/diagnostics', noop,
                                                        QoSProfile(depth=100))
+
+    def follow_status(self) -> None:
+        """Subscribe to the plant's status topic (once; see the ``follow_status`` parameter)."""
+        if self._status_sub is None:
+            self._status_sub = self.node.create_subscription(
+                self._status_type, graph.topic('plant/status').ros_name, lambda msg: None,
+                self._status_qos)
 
     @staticmethod
     def _take(sub: Any) -> Any:

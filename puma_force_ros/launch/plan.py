@@ -14,6 +14,7 @@ import datetime
 import json
 import os
 from pathlib import Path
+import re
 import secrets
 import sys
 import tempfile
@@ -163,6 +164,12 @@ def _overrides_yaml(overrides: Mapping[str, Mapping[str, Any]]) -> str:
     return header + yaml.safe_dump(doc, sort_keys=False, default_flow_style=False, width=1000)
 
 
+def records_topic(patterns: Sequence[str], topic: str) -> bool:
+    """Whether a recorder of ``patterns`` (its ``topics`` parameter: regular expressions
+    matched against the whole fully-qualified name) records ``topic`` from the start."""
+    return any(re.fullmatch(pattern, topic) for pattern in patterns)
+
+
 def make_plan(args: argparse.Namespace) -> RunPlan:
     """The `RunPlan` of parsed ``bringup`` arguments; writes the overrides file.
 
@@ -241,8 +248,13 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
     # recording and the metrics hold the whole run.
     overrides['plant']['wait_for_subscribers'] = (
         int('recorder' in nodes) + int(not a.no_monitor) + a.wait_for_subscribers)
-    # The launcher's observer of /plant/status (launch/monitor.py), monitor or not.
-    overrides['plant']['wait_for_status_subscribers'] = 1
+    # The launcher's observer of /plant/status (launch/monitor.py), monitor or not, and the
+    # recorder when it records that topic: the launcher subscribes only once its monitor is
+    # matched with every publisher, so the plant (started with the others) holds tick 0
+    # until then (launch/run.py).
+    overrides['plant']['wait_for_status_subscribers'] = 1 + int(
+        'recorder' in nodes and records_topic(parameters['recorder']['topics'],
+                                              graph.resolve('plant/status', namespace)))
     if mcap_path is not None:
         overrides['recorder']['output_path'] = str(mcap_path)
         parameters['recorder']['output_path'] = str(mcap_path)

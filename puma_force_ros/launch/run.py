@@ -39,6 +39,22 @@ EXIT_USAGE = 2
 #: The variable nodes/runtime.py watch_parent reads (kept literal: no rclpy import here).
 PARENT_VARIABLE = 'PUMA_FORCE_ROS_PARENT_PID'
 
+#: ``time.monotonic()`` when this module was imported (a phase of the launcher's start-up).
+_IMPORTED_AT = time.monotonic()
+
+
+def process_started_at() -> float | None:
+    """The ``time.monotonic()`` [s] at which this process started (Linux: from
+    /proc/self/stat, 10 ms resolution), or None where that cannot be read."""
+    try:
+        with open('/proc/self/stat', encoding='ascii') as stream:
+            fields = stream.read().rsplit(')', 1)[1].split()
+        age = time.clock_gettime(time.CLOCK_BOOTTIME) - int(fields[19]) / os.sysconf(
+            'SC_CLK_TCK')
+    except (OSError, IndexError, ValueError, AttributeError):
+        return None
+    return time.monotonic() - age
+
 
 class _StopRequestedError(Exception):
     """Raised in the main loop once the launcher has received SIGINT or SIGTERM."""
@@ -66,6 +82,12 @@ class Launcher:
         self.wall_start = time.time()
         self.plant_report = ''
         self.plant_health: dict[str, str] = {}
+        #: Start-up and end-of-run phases: name -> ``time.monotonic()`` [s] (`phase`).
+        self.phases: dict[str, float] = {}
+        started = process_started_at()
+        if started is not None:
+            self.phases['process started'] = started
+        self.phases['launcher imported'] = _IMPORTED_AT
         self._lock = threading.Lock()
         colour = (not args.no_colour and sys.stdout.isatty()
                   and os.environ.get('NO_COLOR') is None)
@@ -139,6 +161,7 @@ class Launcher:
             detail = text.split(':', 1)[1].strip() if ':' in text else text
             if state == 'matched':
                 self.plant_times.setdefault('matched', taken)
+                self.phases.setdefault('tick 0', taken)
                 if self.args.quiet:  # else the plant's own line is shown
                     self.sink.info('plant: graph matched, tick 0 is out')
             elif state == 'stalled' and self.stalled is None:
@@ -146,10 +169,18 @@ class Launcher:
                 self.stalled = detail
             elif state == 'complete':
                 self.plant_times['complete'] = taken
+                self.phases.setdefault('complete', taken)
                 self.plant_health = dict(values)
                 self.plant_report = detail
                 with contextlib.suppress(KeyError, ValueError):
                     self.plant_run_wall_s = float(values['run_wall_s'])
+                # The run is over: the plant lingers (still spinning) until it is stopped,
+                # so nothing waits for its exit (nodes/plant_node.py COMPLETE_LINGER_S).
+                self.complete = True
+
+    def phase(self, name: str) -> None:
+        """Note that phase ``name`` is reached now (the first time only)."""
+        self.phases.setdefault(name, time.monotonic())
 
     def _start(self, name: str, extra: Sequence[str] = ()) -> None:
         child = self.children[name]
@@ -192,29 +223,32 @@ class Launcher:
                 os.environ['ROS_DOMAIN_ID'] = str(a.domain_id)
                 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = a.discovery_range
                 if not a.no_monitor:
+                    # Its status subscription comes once it is matched with every publisher
+                    # (_follow_status_when_matched): the plant holds tick 0 until then.
                     self.monitor = RunMonitor(self.scenario, a.domain_id,
-                                              namespace=self.namespace)
+                                              namespace=self.namespace, follow_status=False)
                 self.observer = self.monitor or RunMonitor(self.scenario, a.domain_id,
                                                            signals=False,
                                                            namespace=self.namespace)
+                self.phase('monitor created')
                 self._refuse_shared_domain()
+                self.phase('domain checked')
                 env = self._env()
                 # Composed: one child, the container, holding every node (it ends as the
                 # plant does); else one child per node.
                 for name in ([CONTAINER] if self.compose else self.nodes):
                     self.children[name] = Child(name, self._argv(name), env, self.sink,
                                                 on_line=self._on_line)
+                # Every node at once, the plant too: their imports, participants and
+                # discovery overlap. The plant holds tick 0 until the launcher's status
+                # subscription is matched (its wait_for_status_subscribers), made only once
+                # the monitor is matched with every signal publisher, so the metrics hold
+                # every tick.
                 for name in self.children if self.failure is None else ():
-                    if name == 'plant' and self.monitor is not None:
-                        # The plant waits for the monitor's subscriptions of its own topics
-                        # (wait_for_subscribers), but the other nodes publish as soon as
-                        # tick 0 reaches them: start the plant once the monitor is matched
-                        # with their publishers too, so the metrics hold every tick.
-                        if not self._wait_for_publishers():
-                            break
                     self._check_stop()
                     self._start(name)
-                if self.failure is None:
+                self.phase('nodes started')
+                if self.failure is None and self._follow_status_when_matched():
                     exit_code = self._watch()
                 exit_code = EXIT_NODE_FAILED if self.failure is not None else exit_code
             except _StopRequestedError:
@@ -248,6 +282,17 @@ class Launcher:
                             'another --domain-id')
             self.sink.info(f'error: {self.failure}')
 
+    def _follow_status_when_matched(self) -> bool:
+        """Subscribe the plant's status once the monitor (if any) is matched with every
+        non-plant signal publisher, which lets the plant start; False when the run failed
+        (or a node ended) first."""
+        if self.monitor is not None and not self._wait_for_publishers():
+            return False
+        assert self.observer is not None
+        self.observer.follow_status()
+        self.phase('status subscribed')
+        return True
+
     def _wait_for_publishers(self) -> bool:
         """Wait until the monitor is matched with every non-plant signal publisher."""
         assert self.monitor is not None
@@ -275,6 +320,11 @@ class Launcher:
             self._check_stop()
             self._poll()
             now = time.monotonic()
+            if self.complete and self.failure is None:
+                self.sink.clear_status()
+                self.sink.info('plant: scenario complete (its status received); stopping '
+                               'the nodes')
+                return EXIT_OK
             if self._check_children():
                 return EXIT_OK if self.failure is None else EXIT_NODE_FAILED
             if self.monitor is not None:
@@ -364,34 +414,46 @@ class Launcher:
         self.extra_logs.append(path)
         return ['--params-file', str(params)]
 
-    def _drain(self, quiet_s: float = 0.3, max_s: float = 3.0) -> None:
-        """Let the monitor take the last messages in flight."""
+    def _drain(self, quiet_s: float = 0.3, max_s: float = 3.0, whole_s: float = 0.05) -> None:
+        """Let the monitor take the last messages in flight: until nothing arrived for
+        ``quiet_s`` [s], or, once the monitor holds every signal of every tick of a complete
+        run, for ``whole_s`` [s]; at most ``max_s`` [s]."""
         if self.observer is None:
             return
         deadline = time.monotonic() + max_s
         while time.monotonic() < deadline:
             self._poll()
-            if time.monotonic() - self.observer.last_message_wall > quiet_s:
+            quiet = time.monotonic() - self.observer.last_message_wall
+            if quiet > quiet_s or (quiet > whole_s and self._monitor_whole()):
                 break
-            time.sleep(0.01)
+            time.sleep(0.005)
+
+    def _monitor_whole(self) -> bool:
+        """Whether the run is complete and the monitor holds every signal of every tick."""
+        return bool(self.complete and self.monitor is not None and self.monitor.seen.all())
 
     def _shutdown(self) -> None:
         self.t_end = time.monotonic()
+        self.phase('run over')
         self._drain()
+        self.phase('drained')
         a = self.args
         log = self.sink.info
         others = [c for n, c in self.children.items() if n != 'recorder']
         self.outcomes = stop_children(others, grace_s=a.grace, log=log)
+        self.phase('others stopped')
         recorder = self.children.get('recorder')
         if recorder is not None and recorder.running():
             # The recorder goes last, with time to write the chunk index and summary.
             time.sleep(0.2)
             self.outcomes.update(stop_children([recorder], grace_s=max(a.grace, 10.0),
                                                log=log))
+            self.phase('recorder stopped')
         for name, child in self.children.items():
             child.join_output(1.0)
             if name not in self.outcomes:
                 self.outcomes[name] = f'exited with {describe_status(child.poll())}'
+        self.phase('all stopped')
         self._drain(quiet_s=0.05, max_s=0.5)
 
     # ----------------------------------------------------------------- report

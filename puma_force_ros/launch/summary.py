@@ -127,6 +127,12 @@ def report_run(run: Any, exit_code: int) -> int:
             summary['ticking_wall_s'] = m.last_clock_wall - m.first_clock_wall
             summary['ticks_seen_on_clock'] = int(round(
                 (m.sim_time_s - m.first_clock_sim) / run.scenario.control_period_s)) + 1
+    phases = getattr(run, 'phases', {})
+    if phases:
+        # Each phase's wall time [s] from the launcher's process start (else its import).
+        base = phases.get('process started', phases.get('launcher imported', run.t_start))
+        summary['phases_s'] = {name: t - base
+                               for name, t in sorted(phases.items(), key=lambda kv: kv[1])}
     if 'matched' in run.plant_times:
         summary['startup_s'] = run.plant_times['matched'] - run.t_start
     if {'matched', 'complete'} <= set(run.plant_times):

@@ -34,9 +34,13 @@ realtime
     return.
 
 After ``duration_s`` (``round(duration_s / T_e)`` ticks, as the offline simulator) the node
-logs 'scenario complete' with the tick count and `done` becomes 0, which ends ``main`` with
-status 0. Commands with non-finite values or wrong lengths are rejected and counted, never
-integrated; saturated ticks are counted (core ``Plant.saturations``).
+logs 'scenario complete' with the tick count, publishes it on /plant/status and stops
+ticking; it then keeps spinning (so that status reaches its readers) until it is stopped
+(the launcher stops it as soon as it has that status), until its status topic has no
+subscriber left, or at most ``COMPLETE_LINGER_S`` (a plant started by hand); `done` then
+becomes 0, which ends ``main`` with status 0. A diverged plant ends at once with status 1.
+Commands with non-finite values or wrong lengths are rejected and counted, never integrated;
+saturated ticks are counted (core ``Plant.saturations``).
 
 Which command counts: only one published by this graph's controller (its GID; any other
 source is rejected and counted as ``foreign``, see ``endpoints.SourceCheck``), carrying the
@@ -63,7 +67,6 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -98,7 +101,11 @@ from puma_force_ros.nodes.runtime import (
     steady_timer,
 )
 
-__all__ = ['PlantNode', 'main']
+__all__ = ['COMPLETE_LINGER_S', 'PlantNode', 'main']
+
+#: Longest time [s] a completed plant keeps spinning before it ends by itself (the end of
+#: the module docstring): the bound for a plant nobody stops.
+COMPLETE_LINGER_S = 2.0
 
 
 def _check_periods(values: Any) -> None:
@@ -131,7 +138,10 @@ class PlantNode(Node):
         self.rejections = Rejections(self)
         self.tick = 0  # index of the last published state
         self.started = False
-        self.done: int | None = None
+        self.done: int | None = None  # the exit status, once the run is over (main ends)
+        self.finished: int | None = None  # the same as soon as the last tick is done
+        self._completed_at: float | None = None
+        self._linger_timer = None
         self._effort = np.zeros(3)  # torque applied over the previous period
         self._waiting_since: float | None = None  # lockstep: wall time state k went out
         self._published_at: float | None = None
@@ -172,6 +182,7 @@ class PlantNode(Node):
         self.plant.reset(self._q0)
         self.tick = 0
         self.done = None
+        self.finished = None
         self._effort = np.zeros(3)
         self._held = np.zeros(3)
         self._new_command = None
@@ -267,9 +278,23 @@ class PlantNode(Node):
             # the run's health as of its last tick, for the launcher's verdict
             **{k: v for k, v in self._health_values().items() if k != 'ticks_total'},
         )
-        # The process exits next: let the status reach its subscribers first.
-        self.status_publisher.wait_for_all_acked(Duration(seconds=2.0))
         self._finish(0)
+        # Not done yet: keep spinning so that the status reaches its subscribers, until
+        # stopped, left alone, or COMPLETE_LINGER_S (no wait for acks: Fast DDS sends them
+        # after its periodic heartbeat, so such a wait ran out its timeout on every run).
+        self._completed_at = time.monotonic()
+        self._linger_timer = steady_timer(self, 0.02, self._linger)
+        self._linger()
+
+    def _linger(self) -> None:
+        """End the completed run (`done` = 0) once nobody follows the status any more or
+        ``COMPLETE_LINGER_S`` has passed."""
+        assert self._completed_at is not None
+        alone = self.status_publisher.get_subscription_count() == 0
+        if alone or time.monotonic() - self._completed_at >= COMPLETE_LINGER_S:
+            if self._linger_timer is not None:
+                self._linger_timer.cancel()
+            self.done = 0
 
     def _announce(self, state: str, text: str, error: bool = False, **values: object) -> None:
         """Log ``text`` and publish it with ``state`` on the status topic."""
@@ -286,7 +311,9 @@ class PlantNode(Node):
             if timer is not None:
                 timer.cancel()
         self.health.publish()
-        self.done = status
+        self.finished = status
+        if status != 0:
+            self.done = status
 
     def on_command(self, msg: Float64MultiArray) -> None:
         """Lockstep: integrate on the command of tick k; realtime: keep it for the next tick.
@@ -297,12 +324,12 @@ class PlantNode(Node):
         try:
             tau = command_array(msg)
             k = command_tick_of(msg)
-            if self.started and self.done is None:
+            if self.started and self.finished is None:
                 self._check_command_tick(k)
         except MessageRejectedError as exc:
             self.rejections('effort_controller/commands', exc)
             return
-        if not self.started or self.done is not None:
+        if not self.started or self.finished is not None:
             self.unexpected_commands += 1
             return
         self._command_tick = k
@@ -337,7 +364,7 @@ class PlantNode(Node):
                               f'ticks {low} to {high} now.')
 
     def _realtime_tick(self) -> None:
-        if self.done is not None:
+        if self.finished is not None:
             return
         # A command that arrived before this tick counts for it, even when the executor
         # handles the timer first (it does when both are ready in one wake-up).
@@ -419,7 +446,7 @@ class PlantNode(Node):
                                            f'{self.tick} on /effort_controller/commands')
         if not self.started:
             return DiagnosticStatus.OK, 'waiting for the graph'
-        return DiagnosticStatus.OK, 'running' if self.done is None else 'scenario complete'
+        return DiagnosticStatus.OK, 'running' if self.finished is None else 'scenario complete'
 
 
 def main(args: list[str] | None = None) -> int:
