@@ -130,6 +130,7 @@ class RunMonitor:
         self._clock_sub = self.node.create_subscription(Clock, '/clock', noop, deep)
         self._joint_sub = self.node.create_subscription(JointState, 'joint_states', noop,
                                                         deep, raw=True)
+        # Made after the signal subscriptions: see unmatched_topics.
         self._diag_sub = self.node.create_subscription(DiagnosticArray, '/diagnostics', noop,
                                                        QoSProfile(depth=100))
 
@@ -223,10 +224,28 @@ class RunMonitor:
                 return sorted(found)
             time.sleep(0.02)
 
+    def heard_from(self, node: str) -> bool:
+        """Whether a /diagnostics status of this graph's node ``node`` has been taken."""
+        return any(name.split(':', 1)[0] == node for name in self.diagnostics)
+
     def unmatched_topics(self) -> list[str]:
-        """The non-plant signal topics whose publisher the monitor is not matched with yet."""
+        """The non-plant signal topics whose publisher may not reach the monitor yet.
+
+        Matched means both ways: this subscription sees the topic's publisher, and the
+        publisher's node has discovered this subscription, which the monitor knows once it
+        has taken a /diagnostics status of that node (its 1 Hz `Health`). Discovery takes
+        a participant's subscriptions in the order they were made, one reliable stream
+        (SEDP), and the /diagnostics subscription is made after the signal ones, so a node
+        whose /diagnostics reach the monitor also knows its signal subscriptions and
+        publishes to them (a node publishes a tick to every subscription it knows of). The
+        subscription seeing its publisher is not enough: the two sides discover each other
+        separately, a lost discovery message being resent only after Fast DDS's 1 s
+        heartbeat, so a node can publish its first ticks before it knows the monitor.
+        """
         return [topic for topic, sub in self._subs
-                if topic in self.NON_PLANT_TOPICS and sub.get_publisher_count() < 1]
+                if topic in self.NON_PLANT_TOPICS and (
+                    sub.get_publisher_count() < 1
+                    or not self.heard_from(graph.topic(topic).publisher))]
 
     def real_time_factor(self) -> float:
         """Simulated over wall time since the first /clock (nan before two samples)."""

@@ -31,6 +31,8 @@ __all__ = ['CONTAINER', 'EXIT_NODE_FAILED', 'EXIT_OK', 'EXIT_USAGE', 'Launcher']
 #: The one child of ``--compose``: every node in one process (nodes/container.py).
 CONTAINER = 'container'
 CONTAINER_MODULE = 'puma_force_ros.nodes.container'
+#: Every child runs through it (launch/gate.py): imports first, the node once released.
+GATE_MODULE = 'puma_force_ros.launch.gate'
 
 EXIT_OK = 0
 EXIT_NODE_FAILED = 1
@@ -130,10 +132,13 @@ class Launcher:
         if node == CONTAINER:
             module = self.args.node_module.format(node=node, module=CONTAINER_MODULE).split()
             module += ['--nodes', ','.join(self.nodes)]
+            warm = [CONTAINER_MODULE, *(graph.node(n).module for n in self.nodes)]
         else:
             module = self.args.node_module.format(
                 node=node, module=graph.node(node).module).split()
-        argv = [sys.executable, '-m', *module, '--ros-args']
+            warm = [graph.node(node).module]
+        # Through the gate: the node imports its code now, joins the graph once released.
+        argv = [sys.executable, '-m', GATE_MODULE, ','.join(warm), *module, '--ros-args']
         if self.namespace != '/':
             # The whole graph, its clock included, in the namespace (graph.resolve).
             argv += ['-r', f'__ns:={self.namespace}',
@@ -183,9 +188,16 @@ class Launcher:
         self.phases.setdefault(name, time.monotonic())
 
     def _start(self, name: str, extra: Sequence[str] = ()) -> None:
+        """(Re)start ``name``'s node now."""
         child = self.children[name]
-        pid = child.start(extra)
-        self.sink.info(f'started {name} pid {pid}')
+        child.start(extra)
+        self._release(name)
+
+    def _release(self, name: str) -> None:
+        """Let the gated process of ``name`` join the graph (its node starts now)."""
+        child = self.children[name]
+        child.release()
+        self.sink.info(f'started {name} pid {child.pid}')
 
     # ----------------------------------------------------------------- signals
 
@@ -218,6 +230,17 @@ class Launcher:
         exit_code = EXIT_OK
         try:
             try:
+                env = self._env()
+                # Composed: one child, the container, holding every node (it ends as the
+                # plant does); else one child per node. Each process starts now and imports
+                # its code while the launcher checks the domain; none joins the graph before
+                # it is released (launch/gate.py), so a refused run starts no node.
+                for name in ([CONTAINER] if self.compose else self.nodes):
+                    self.children[name] = Child(name, self._argv(name), env, self.sink,
+                                                on_line=self._on_line, gated=True)
+                    self._check_stop()
+                    self.children[name].start()
+                self.phase('processes spawned')
                 # The monitor joins the graph with the children's settings (rmw reads them
                 # from the environment when the participant is created).
                 os.environ['ROS_DOMAIN_ID'] = str(a.domain_id)
@@ -233,20 +256,13 @@ class Launcher:
                 self.phase('monitor created')
                 self._refuse_shared_domain()
                 self.phase('domain checked')
-                env = self._env()
-                # Composed: one child, the container, holding every node (it ends as the
-                # plant does); else one child per node.
-                for name in ([CONTAINER] if self.compose else self.nodes):
-                    self.children[name] = Child(name, self._argv(name), env, self.sink,
-                                                on_line=self._on_line)
-                # Every node at once, the plant too: their imports, participants and
-                # discovery overlap. The plant holds tick 0 until the launcher's status
-                # subscription is matched (its wait_for_status_subscribers), made only once
-                # the monitor is matched with every signal publisher, so the metrics hold
-                # every tick.
+                # Every node at once, the plant too: their participants and discovery
+                # overlap. The plant holds tick 0 until the launcher's status subscription
+                # is matched (its wait_for_status_subscribers), made only once the monitor
+                # is matched with every signal publisher, so the metrics hold every tick.
                 for name in self.children if self.failure is None else ():
                     self._check_stop()
-                    self._start(name)
+                    self._release(name)
                 self.phase('nodes started')
                 if self.failure is None and self._follow_status_when_matched():
                     exit_code = self._watch()
@@ -294,18 +310,21 @@ class Launcher:
         return True
 
     def _wait_for_publishers(self) -> bool:
-        """Wait until the monitor is matched with every non-plant signal publisher."""
+        """Wait until the monitor is matched, both ways, with every non-plant signal
+        publisher (`RunMonitor.unmatched_topics`)."""
         assert self.monitor is not None
         deadline = time.monotonic() + self.args.startup_timeout
         while True:
             self._check_stop()
             if self._check_children():
                 return False
+            self.monitor.poll()  # the nodes' /diagnostics: unmatched_topics
             missing = self.monitor.unmatched_topics()
             if not missing:
                 return True
             if time.monotonic() > deadline:
-                self.failure = (f'the monitor found no publisher of {missing} within '
+                self.failure = (f'the monitor found no publisher of {missing} that knows it '
+                                f'(no publisher, or no /diagnostics of its node) within '
                                 f'{self.args.startup_timeout:g} s; is the graph discovering '
                                 '(domain id, discovery range)?')
                 self.sink.info(f'error: {self.failure}')

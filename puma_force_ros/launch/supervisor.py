@@ -25,6 +25,8 @@ import threading
 import time
 from typing import IO, TextIO
 
+from puma_force_ros.launch.gate import GO
+
 __all__ = [
     'Child',
     'LogSink',
@@ -145,11 +147,17 @@ class Child:
     on_line : callable, optional
         Also called as ``on_line(name, line)`` for every output line (for instance to watch
         for a final report line).
+    gated : bool
+        The command is a `puma_force_ros.launch.gate`: its standard input is a pipe, and
+        the node starts only once `release` is called (after each `start`).
     """
 
     def __init__(self, name: str, argv: Sequence[str], env: Mapping[str, str], sink: LogSink,
-                 on_line: Callable[[str, str], None] | None = None) -> None:
+                 on_line: Callable[[str, str], None] | None = None,
+                 gated: bool = False) -> None:
         self.name = name
+        self.gated = gated
+        self.released = False
         self.argv = list(argv)
         self.env = dict(env)
         self.sink = sink
@@ -168,10 +176,11 @@ class Child:
     def start(self, extra_args: Sequence[str] = ()) -> int:
         """Start (or restart) the process and its output readers; return its pid."""
         argv = self.argv + list(extra_args)
+        self.released = False
         self.process = subprocess.Popen(
             argv,
             env=self.env,
-            stdin=subprocess.DEVNULL,
+            stdin=subprocess.PIPE if self.gated else subprocess.DEVNULL,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
@@ -188,6 +197,20 @@ class Child:
         for t in self._threads:
             t.start()
         return self.process.pid
+
+    def release(self) -> None:
+        """Let a gated child start its node (once; nothing for an ungated or dead one)."""
+        if not self.gated or self.released or self.process is None:
+            return
+        self.released = True
+        stdin = self.process.stdin
+        if stdin is None:
+            return
+        try:
+            stdin.write(GO + '\n')
+            stdin.close()
+        except OSError:  # it has already exited: the launcher sees its status
+            pass
 
     def _pump(self, pipe: IO[str] | None) -> None:
         if pipe is None:
