@@ -1,0 +1,341 @@
+"""Start-up and end of a run: the gate, the plant's tick-0 hold, its linger, the launcher.
+
+- `puma_force_ros.launch.gate`: a node process imports its code at once and joins the graph
+  only when the launcher releases it (so a refused domain never sees it);
+- the plan makes the plant wait for the launcher's status subscription (besides the
+  recorder's), which the launcher creates only once its monitor is matched both ways with
+  every signal publisher (`RunMonitor.unmatched_topics`: seen, and heard from);
+- the plant, once complete, keeps spinning while its status is followed and ends when
+  nobody follows it or after ``COMPLETE_LINGER_S``; the launcher ends the run on the
+  'complete' status, without waiting for the plant to exit, and the recording still holds
+  every tick.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+import subprocess
+import sys
+import textwrap
+from typing import Any
+
+import pytest
+from ros_helpers import spin_until
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def _env(*paths: Path) -> dict[str, str]:
+    env = dict(os.environ)
+    env['PYTHONPATH'] = os.pathsep.join(
+        p for p in (*map(str, paths), str(REPO), env.get('PYTHONPATH', '')) if p)
+    env['PYTHONUNBUFFERED'] = '1'
+    env['NO_COLOR'] = '1'
+    return env
+
+
+# --------------------------------------------------------------------------- the gate
+
+
+def _gate_modules(tmp_path: Path) -> None:
+    (tmp_path / 'warm_mark.py').write_text(textwrap.dedent("""
+        import os, pathlib
+        pathlib.Path(os.environ['GATE_MARKS'], 'warmed').write_text('yes')
+    """))
+    (tmp_path / 'node_mark.py').write_text(textwrap.dedent("""
+        import os, pathlib, sys
+        pathlib.Path(os.environ['GATE_MARKS'], 'ran').write_text(' '.join(sys.argv[1:]))
+        raise SystemExit(3)
+    """))
+
+
+def _gate(tmp_path: Path) -> subprocess.Popen[str]:
+    env = _env(tmp_path)
+    env['GATE_MARKS'] = str(tmp_path)
+    return subprocess.Popen(
+        [sys.executable, '-m', 'puma_force_ros.launch.gate', 'warm_mark', 'node_mark',
+         '--ros-args', '-p', 'x:=1'],
+        env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True)
+
+
+def test_gate_imports_first_and_runs_the_node_only_when_released(tmp_path: Path) -> None:
+    _gate_modules(tmp_path)
+    process = _gate(tmp_path)
+    try:
+        import time
+
+        deadline = time.monotonic() + 30.0
+        while not (tmp_path / 'warmed').exists():
+            assert process.poll() is None, process.communicate()
+            assert time.monotonic() < deadline, 'the warm module was never imported'
+            time.sleep(0.01)
+        assert not (tmp_path / 'ran').exists()  # warmed, waiting for the launcher
+        _, err = process.communicate('go\n', timeout=30.0)
+    finally:
+        process.kill()
+    assert process.returncode == 3, err  # the node's own status
+    assert (tmp_path / 'ran').read_text() == '--ros-args -p x:=1'
+
+
+def test_gate_without_release_never_runs_the_node(tmp_path: Path) -> None:
+    _gate_modules(tmp_path)
+    process = _gate(tmp_path)
+    _, err = process.communicate('', timeout=30.0)  # end of input: the launcher is gone
+    assert process.returncode == 0, err
+    assert (tmp_path / 'warmed').exists() and not (tmp_path / 'ran').exists()
+
+
+def test_gated_child_is_released_once(tmp_path: Path) -> None:
+    import io
+
+    from puma_force_ros.launch.supervisor import Child, LogSink
+
+    _gate_modules(tmp_path)
+    env = _env(tmp_path)
+    env['GATE_MARKS'] = str(tmp_path)
+    child = Child('node', [sys.executable, '-m', 'puma_force_ros.launch.gate', 'warm_mark',
+                           'node_mark', 'a'], env, LogSink(io.StringIO()), gated=True)
+    child.start()
+    child.release()
+    child.release()  # a second release writes nothing more (the pipe is closed)
+    assert child.process is not None and child.process.wait(30.0) == 3
+    assert (tmp_path / 'ran').read_text() == 'a'
+
+
+# --------------------------------------------------------------------------- the plan
+
+
+def _plan(tmp_path: Path, *args: str) -> Any:
+    from puma_force_ros.bringup import _parser
+    from puma_force_ros.launch.plan import make_plan
+
+    return make_plan(_parser().parse_args(
+        ['--scenario', 'wall_step', '--duration', '0.1', '--run-dir', str(tmp_path), *args]))
+
+
+def _overrides(plan: Any) -> dict[str, Any]:
+    import yaml
+
+    doc = yaml.safe_load(plan.overrides_path.read_text())
+    return {key.strip('/').split('/')[-1]: value['ros__parameters']
+            for key, value in doc.items()}
+
+
+@pytest.mark.parametrize(('args', 'status_subscribers'), [
+    ((), 2),  # the launcher and the recorder of every topic
+    (('--no-record',), 1),  # the launcher alone
+    (('--param', 'recorder:topics=["/clock", "/joint_states"]'), 1),
+    (('--param', 'recorder:topics=["/plant/.*"]'), 2),
+])
+def test_plant_waits_for_the_launcher_status_subscription(
+        tmp_path: Path, args: tuple[str, ...], status_subscribers: int) -> None:
+    plan = _plan(tmp_path, *args)
+    plant = _overrides(plan)['plant']
+    assert plant['wait_for_status_subscribers'] == status_subscribers
+
+
+def test_records_topic_matches_whole_names() -> None:
+    from puma_force_ros.launch.plan import records_topic
+
+    assert records_topic(['.*'], '/plant/status')
+    assert records_topic(['/robot1/.*'], '/robot1/plant/status')
+    assert not records_topic(['/plant'], '/plant/status')  # a whole-name match
+    assert not records_topic([], '/plant/status')
+
+
+# --------------------------------------------------------------------------- the monitor
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_monitor_counts_a_publisher_matched_only_once_its_node_knows_the_monitor(
+        ros_context: Any, executor: Any, ros_domain_id: int) -> None:
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    import rclpy
+
+    from puma_force_ros import graph
+    from puma_force_ros.core.scenario import build_scenario
+    from puma_force_ros.launch.monitor import RunMonitor
+    from puma_force_ros.messages.common import message_class
+    from puma_force_ros.parameters import scenario_parameters
+
+    monitor = RunMonitor(build_scenario(scenario_parameters('wall_step')), ros_domain_id)
+    try:
+        topics = RunMonitor.NON_PLANT_TOPICS
+        nodes = {name: rclpy.create_node(name, context=ros_context)
+                 for name in {graph.topic(t).publisher for t in topics}}
+        assert set(nodes) == {'trajectory', 'controller'}
+        for topic in topics:
+            nodes[graph.topic(topic).publisher].create_publisher(
+                message_class(graph.topic(topic).type_name), topic, 10)
+        for node in nodes.values():
+            executor.add_node(node)
+        seen = {topic: sub for topic, sub in monitor._subs if topic in topics}
+
+        def all_seen() -> bool:
+            monitor.poll()
+            return all(sub.get_publisher_count() >= 1 for sub in seen.values())
+
+        spin_until(executor, all_seen, 30.0)
+        # Seen from the monitor's side, but no node has shown that it knows the monitor.
+        assert sorted(monitor.unmatched_topics()) == sorted(topics)
+        diagnostics = nodes['trajectory'].create_publisher(DiagnosticArray, '/diagnostics', 10)
+        status = DiagnosticStatus(name='trajectory: health')
+
+        def heard() -> bool:
+            diagnostics.publish(DiagnosticArray(status=[status]))
+            monitor.poll()
+            return monitor.heard_from('trajectory')
+
+        spin_until(executor, heard, 30.0)
+        left = monitor.unmatched_topics()
+        assert left and all(graph.topic(t).publisher == 'controller' for t in left)
+        assert sorted(left) == sorted(t for t in topics
+                                      if graph.topic(t).publisher == 'controller')
+    finally:
+        monitor.close()
+
+
+# --------------------------------------------------------------------------- the plant
+
+
+def _plant_run(ros_context: Any, executor: Any, follow: bool) -> tuple[Any, Any, list[Any]]:
+    """A lockstep plant of 4 ticks answered by a driver, run to its last tick."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from test_nodes import _plant_rig, params_of
+
+    from puma_force_ros.nodes import conversions as conv
+
+    values = params_of('wall_step', 0.02)['plant']
+    node, driver, joints, pub = _plant_rig(ros_context, executor, values)
+    statuses = driver.listen('/plant/status', DiagnosticStatus) if follow else []
+    if follow:
+        spin_until(executor, lambda: node.status_publisher.get_subscription_count() >= 1, 30.0)
+    answered = 0
+
+    def answer_each_state() -> bool:
+        nonlocal answered
+        while answered < len(joints):
+            pub.publish(conv.command_msg(node.plant.arm.gravload(node.plant.q), answered))
+            answered += 1
+        return node.finished is not None
+
+    spin_until(executor, answer_each_state, 30.0)
+    assert node.finished == 0 and node.tick == node.ticks == 4
+    return node, driver, statuses
+
+
+def _states(statuses: list[Any]) -> list[str]:
+    from puma_force_ros.messages.decode import status_fields
+
+    return [status_fields(m)[0] for m in statuses]
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_completed_plant_keeps_spinning_while_followed_and_ends_when_left_alone(
+        ros_context: Any, executor: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The 'complete' status goes out and the plant keeps serving (no blocking wait for
+    acks); it ends, with status 0, as soon as its status has no subscriber left."""
+    from puma_force_ros.nodes import plant_node
+
+    monkeypatch.setattr(plant_node, 'COMPLETE_LINGER_S', 1e9)  # never by the bound
+    node, driver, statuses = _plant_run(ros_context, executor, follow=True)
+    spin_until(executor, lambda: 'complete' in _states(statuses), 30.0)
+    assert node.done is None  # complete, announced, still spinning
+    for _ in range(20):
+        executor.spin_once(timeout_sec=0.01)
+    assert node.done is None  # still followed: it stays
+    for sub in list(driver.node.subscriptions):
+        if sub.topic_name == '/plant/status':
+            driver.node.destroy_subscription(sub)
+    spin_until(executor, lambda: node.done is not None, 30.0,
+               message='the plant did not end once nobody followed its status')
+    assert node.done == 0
+    assert _states(statuses) == ['matched', 'complete']
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_completed_plant_ends_by_itself_when_nobody_stops_it(
+        ros_context: Any, executor: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A plant started by hand whose status stays followed (a launcher that never stops it)
+    still exits 0, after COMPLETE_LINGER_S."""
+    from puma_force_ros.nodes import plant_node
+
+    monkeypatch.setattr(plant_node, 'COMPLETE_LINGER_S', 0.2)
+    node, _, statuses = _plant_run(ros_context, executor, follow=True)
+    spin_until(executor, lambda: node.done is not None, 30.0)
+    assert node.done == 0
+    assert node.status_publisher.get_subscription_count() >= 1  # it was still followed
+    spin_until(executor, lambda: 'complete' in _states(statuses), 30.0)
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_completed_plant_nobody_follows_ends_at_once(
+        ros_context: Any, executor: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    from puma_force_ros.nodes import plant_node
+
+    monkeypatch.setattr(plant_node, 'COMPLETE_LINGER_S', 1e9)
+    node, _, _ = _plant_run(ros_context, executor, follow=False)
+    spin_until(executor, lambda: node.done is not None, 30.0)
+    assert node.done == 0
+
+
+# --------------------------------------------------------------------------- the launcher
+
+
+_LINGERING_PLANT = '''
+"""Run a node module; the plant never ends by itself once complete (it must be stopped)."""
+import importlib
+import sys
+
+import puma_force_ros.nodes.plant_node as plant_node
+
+plant_node.COMPLETE_LINGER_S = 1e9
+module = sys.argv[1]
+sys.argv = sys.argv[1:]
+raise SystemExit(importlib.import_module(module).main())
+'''
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+@pytest.mark.parametrize('layout', [(), ('--compose',)], ids=['processes', 'composed'])
+def test_run_ends_on_the_complete_status_with_every_tick_recorded(
+        tmp_path: Path, ros_domain_id: int, layout: tuple[str, ...]) -> None:
+    """The launcher stops a plant that would never exit by itself once it has its
+    'complete' status; the recording and the monitor still hold every tick."""
+    from puma_force_ros import graph
+    from puma_force_ros.io.mcap_log import McapLogReader
+
+    (tmp_path / 'lingering_plant.py').write_text(_LINGERING_PLANT)
+    mcap = tmp_path / 'run.mcap'
+    summary = tmp_path / 'summary.json'
+    result = subprocess.run(
+        [sys.executable, '-m', 'puma_force_ros.bringup', '--scenario', 'wall_step',
+         '--duration', '0.3', '--domain-id', str(ros_domain_id), '--record', str(mcap),
+         '--summary-json', str(summary), '--node-module', 'lingering_plant {module}',
+         *layout],
+        cwd=REPO, env=_env(tmp_path), capture_output=True, text=True, timeout=120.0)
+    out = result.stdout + result.stderr
+    assert result.returncode == 0, out
+    assert 'scenario complete (its status received)' in out
+    data = json.loads(summary.read_text())
+    assert data['complete'] and data['problems'] == []
+    assert data['metrics_source'] == 'monitor'
+    assert data['metrics']['ticks_observed'] == data['metrics']['ticks_expected'] == 60
+    assert set(data['ticks_observed_per_signal'].values()) == {60}
+    phases = data['phases_s']
+    assert phases['nodes started'] <= phases['status subscribed'] <= phases['tick 0']
+    assert phases['complete'] <= phases['others stopped'] <= phases['all stopped']
+    with McapLogReader(mcap) as reader:
+        assert not reader.truncated
+        counts = reader.message_counts()
+    per_tick = [graph.resolve(t.name) for t in graph.TOPIC_SPECS if t.per_tick]
+    assert per_tick and {topic: counts.get(topic, 0) for topic in per_tick} == {
+        topic: 60 for topic in per_tick}
