@@ -79,6 +79,8 @@ def lockstep_rows(runs: int, scenario: str, domain: int) -> tuple[dict, int]:
                 'cycles_per_s': data['ticks_per_s'],
                 'launch_to_first_tick_s': float(matched.group(1)) - t0 if matched else None,
                 'startup_s_launcher_clock': data['startup_s'],
+                # the launcher's start-up and end phases [s from its process start]
+                'phases_s': data.get('phases_s'),
                 'process_wall_s': process_s,
                 'plant_report': data['plant_report'],
             })
