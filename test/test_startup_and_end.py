@@ -182,6 +182,7 @@ def test_monitor_counts_a_publisher_matched_only_once_its_node_knows_the_monitor
         spin_until(executor, all_seen, 30.0)
         # Seen from the monitor's side, but no node has shown that it knows the monitor.
         assert sorted(monitor.unmatched_topics()) == sorted(topics)
+        assert monitor.unmatched_topics(two_way=False) == []  # enough when composed
         diagnostics = nodes['trajectory'].create_publisher(DiagnosticArray, '/diagnostics', 10)
         status = DiagnosticStatus(name='trajectory: health')
 

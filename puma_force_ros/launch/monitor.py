@@ -228,7 +228,7 @@ class RunMonitor:
         """Whether a /diagnostics status of this graph's node ``node`` has been taken."""
         return any(name.split(':', 1)[0] == node for name in self.diagnostics)
 
-    def unmatched_topics(self) -> list[str]:
+    def unmatched_topics(self, two_way: bool = True) -> list[str]:
         """The non-plant signal topics whose publisher may not reach the monitor yet.
 
         Matched means both ways: this subscription sees the topic's publisher, and the
@@ -241,11 +241,16 @@ class RunMonitor:
         subscription seeing its publisher is not enough: the two sides discover each other
         separately, a lost discovery message being resent only after Fast DDS's 1 s
         heartbeat, so a node can publish its first ticks before it knows the monitor.
+
+        With ``two_way`` false only the first condition is checked: right for nodes that
+        share the plant's process (``bringup --compose``, one participant), since the plant
+        starts only once it knows the status subscription, made after the signal ones
+        (`follow_status`), so by then its process knows those too.
         """
         return [topic for topic, sub in self._subs
                 if topic in self.NON_PLANT_TOPICS and (
                     sub.get_publisher_count() < 1
-                    or not self.heard_from(graph.topic(topic).publisher))]
+                    or (two_way and not self.heard_from(graph.topic(topic).publisher)))]
 
     def real_time_factor(self) -> float:
         """Simulated over wall time since the first /clock (nan before two samples)."""

@@ -319,7 +319,11 @@ class Launcher:
             if self._check_children():
                 return False
             self.monitor.poll()  # the nodes' /diagnostics: unmatched_topics
-            missing = self.monitor.unmatched_topics()
+            # Composed, the publishers share the plant's participant: it holds tick 0 until
+            # it knows the status subscription, so until it knows the signal ones.
+            missing = self.monitor.unmatched_topics(two_way=not self.compose)
+            if not self.monitor.unmatched_topics(two_way=False):
+                self.phase('signal publishers seen')
             if not missing:
                 return True
             if time.monotonic() > deadline:
