@@ -151,8 +151,11 @@ def test_records_topic_matches_whole_names() -> None:
 
 @pytest.mark.ros
 @pytest.mark.timeout(60)
+@pytest.mark.parametrize('evidence', ['diagnostics', 'answer'])
 def test_monitor_counts_a_publisher_matched_only_once_its_node_knows_the_monitor(
-        ros_context: Any, executor: Any, ros_domain_id: int) -> None:
+        ros_context: Any, executor: Any, ros_domain_id: int, evidence: str) -> None:
+    """Seen is not enough: the node must show it knows the monitor, by its /diagnostics
+    (nodes without parameter services here) or by answering the monitor's request."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     import rclpy
 
@@ -165,7 +168,9 @@ def test_monitor_counts_a_publisher_matched_only_once_its_node_knows_the_monitor
     monitor = RunMonitor(build_scenario(scenario_parameters('wall_step')), ros_domain_id)
     try:
         topics = RunMonitor.NON_PLANT_TOPICS
-        nodes = {name: rclpy.create_node(name, context=ros_context)
+        services = evidence == 'answer'
+        nodes = {name: rclpy.create_node(name, context=ros_context,
+                                         start_parameter_services=services)
                  for name in {graph.topic(t).publisher for t in topics}}
         assert set(nodes) == {'trajectory', 'controller'}
         for topic in topics:
@@ -183,6 +188,14 @@ def test_monitor_counts_a_publisher_matched_only_once_its_node_knows_the_monitor
         # Seen from the monitor's side, but no node has shown that it knows the monitor.
         assert sorted(monitor.unmatched_topics()) == sorted(topics)
         assert monitor.unmatched_topics(two_way=False) == []  # enough when composed
+        if evidence == 'answer':
+            def answered() -> bool:
+                monitor.poll()
+                return monitor.unmatched_topics() == []
+
+            spin_until(executor, answered, 30.0)
+            assert monitor.diagnostics == {}  # by their answers alone
+            return
         diagnostics = nodes['trajectory'].create_publisher(DiagnosticArray, '/diagnostics', 10)
         status = DiagnosticStatus(name='trajectory: health')
 
@@ -193,7 +206,6 @@ def test_monitor_counts_a_publisher_matched_only_once_its_node_knows_the_monitor
 
         spin_until(executor, heard, 30.0)
         left = monitor.unmatched_topics()
-        assert left and all(graph.topic(t).publisher == 'controller' for t in left)
         assert sorted(left) == sorted(t for t in topics
                                       if graph.topic(t).publisher == 'controller')
     finally:

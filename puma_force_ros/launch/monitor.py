@@ -68,6 +68,10 @@ class RunMonitor:
     #: Signal topics published by other nodes than the plant.
     NON_PLANT_TOPICS = tuple(t for t in SIGNAL_TOPICS if graph.topic(t).publisher != 'plant')
 
+    #: A node that has not answered the monitor's parameter request is asked again after
+    #: this long [s] (`_probe`).
+    PROBE_PERIOD_S = 0.1
+
     def __init__(self, scenario: Scenario, domain_id: int, signals: bool = True,
                  namespace: str = '/', follow_status: bool = True) -> None:
         import rclpy
@@ -101,6 +105,9 @@ class RunMonitor:
         self.last_message_wall = time.monotonic()
         self.diagnostics: dict[str, dict[str, str]] = {}
         self.plant_events: list[tuple[str, str, dict[str, str], float]] = []
+        self._probes: dict[str, Any] = {}  # node -> parameter client (`_probe`)
+        self._probe_sent: dict[str, float] = {}
+        self._answered: set[str] = set()
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import JointState
@@ -192,6 +199,7 @@ class RunMonitor:
                     continue  # a node of another namespace
                 self.diagnostics[status.name[len(self._status_prefix):]] = {
                     kv.key: kv.value for kv in status.values}
+        count += self._take_answers()
         while (msg := self._take(self._status_sub)) is not None:
             count += 1
             try:
@@ -225,15 +233,57 @@ class RunMonitor:
             time.sleep(0.02)
 
     def heard_from(self, node: str) -> bool:
-        """Whether a /diagnostics status of this graph's node ``node`` has been taken."""
-        return any(name.split(':', 1)[0] == node for name in self.diagnostics)
+        """Whether this graph's node ``node`` has answered the monitor: a /diagnostics
+        status of it taken, or an answer to the monitor's parameter request (`_probe`)."""
+        return node in self._answered or any(
+            name.split(':', 1)[0] == node for name in self.diagnostics)
+
+    def _probe(self, node: str) -> None:
+        """Ask ``node`` for no parameter (its ``get_parameters`` service), again every
+        `PROBE_PERIOD_S` until it answers; `poll` takes the answer.
+
+        The request's client is made now, after the signal subscriptions, and a node can
+        answer only once it knows the client's response reader, so (discovery being in
+        order, see `unmatched_topics`) an answer shows that it knows the signal
+        subscriptions too, without waiting for its first 1 Hz /diagnostics.
+        """
+        from rcl_interfaces.srv import GetParameters
+
+        client = self._probes.get(node)
+        if client is None:
+            client = self.node.create_client(GetParameters, f'{node}/get_parameters')
+            self._probes[node] = client
+        now = time.monotonic()
+        if now - self._probe_sent.get(node, -math.inf) < self.PROBE_PERIOD_S:
+            return
+        if not client.service_is_ready():
+            return
+        self._probe_sent[node] = now
+        with client.handle:
+            client.handle.send_request(GetParameters.Request())
+
+    def _take_answers(self) -> int:
+        count = 0
+        for node, client in list(self._probes.items()):
+            while True:
+                with client.handle:
+                    got = client.handle.take_response(client.srv_type.Response)
+                if got is None or got[0] is None:
+                    break
+                count += 1
+                self._answered.add(node)
+            if node in self._answered:
+                self._probes.pop(node)
+                self.node.destroy_client(client)
+        return count
 
     def unmatched_topics(self, two_way: bool = True) -> list[str]:
         """The non-plant signal topics whose publisher may not reach the monitor yet.
 
         Matched means both ways: this subscription sees the topic's publisher, and the
         publisher's node has discovered this subscription, which the monitor knows once it
-        has taken a /diagnostics status of that node (its 1 Hz `Health`). Discovery takes
+        has taken a /diagnostics status of that node (its 1 Hz `Health`) or its answer to
+        a parameter request made after the signal subscriptions (`_probe`). Discovery takes
         a participant's subscriptions in the order they were made, one reliable stream
         (SEDP), and the /diagnostics subscription is made after the signal ones, so a node
         whose /diagnostics reach the monitor also knows its signal subscriptions and
@@ -247,10 +297,14 @@ class RunMonitor:
         starts only once it knows the status subscription, made after the signal ones
         (`follow_status`), so by then its process knows those too.
         """
-        return [topic for topic, sub in self._subs
-                if topic in self.NON_PLANT_TOPICS and (
-                    sub.get_publisher_count() < 1
-                    or (two_way and not self.heard_from(graph.topic(topic).publisher)))]
+        missing = [topic for topic, sub in self._subs
+                   if topic in self.NON_PLANT_TOPICS and (
+                       sub.get_publisher_count() < 1
+                       or (two_way and not self.heard_from(graph.topic(topic).publisher)))]
+        if two_way:
+            for node in {graph.topic(topic).publisher for topic in missing}:
+                self._probe(node)
+        return missing
 
     def real_time_factor(self) -> float:
         """Simulated over wall time since the first /clock (nan before two samples)."""
