@@ -146,6 +146,34 @@ def test_records_topic_matches_whole_names() -> None:
     assert not records_topic([], '/plant/status')
 
 
+@pytest.mark.parametrize(('variable', 'value', 'written'), [
+    ('FASTDDS_DEFAULT_PROFILES_FILE', '', True),
+    ('FASTDDS_DEFAULT_PROFILES_FILE', '/somewhere/mine.xml', False),  # the user's own
+    ('RMW_IMPLEMENTATION', 'rmw_cyclonedds_cpp', False),  # not Fast DDS
+])
+def test_discovery_profile_only_where_it_applies(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, variable: str, value: str,
+        written: bool) -> None:
+    from puma_force_ros.bringup import _parser
+    from puma_force_ros.launch.run import PROFILES_VARIABLE, Launcher
+
+    # set (empty: unset for the launcher), so that the test's changes are undone after it
+    monkeypatch.setenv(PROFILES_VARIABLE, '')
+    monkeypatch.setenv('RMW_IMPLEMENTATION', '')
+    monkeypatch.setenv(variable, value)
+    launcher = Launcher(_parser().parse_args(
+        ['--scenario', 'wall_step', '--record', str(tmp_path / 'run.mcap')]))
+    launcher.configure()
+    launcher._discovery_profile()
+    path = tmp_path / 'run.fastdds.xml'
+    assert path.is_file() == written
+    if written:
+        assert os.environ[PROFILES_VARIABLE] == str(path)
+    else:
+        assert os.environ.get(PROFILES_VARIABLE, '') == (
+            value if variable == PROFILES_VARIABLE else '')
+
+
 # --------------------------------------------------------------------------- the monitor
 
 
@@ -349,6 +377,12 @@ def test_run_ends_on_the_complete_status_with_every_tick_recorded(
     with McapLogReader(mcap) as reader:
         assert not reader.truncated
         counts = reader.message_counts()
+    # the run's participant profile, next to its overrides file
+    from xml.etree import ElementTree
+
+    profile = ElementTree.parse(tmp_path / 'run.fastdds.xml')
+    counts_xml = [e.text for e in profile.iter() if e.tag.endswith('count')]
+    assert counts_xml == ['15']
     per_tick = [graph.resolve(t.name) for t in graph.TOPIC_SPECS if t.per_tick]
     assert per_tick and {topic: counts.get(topic, 0) for topic in per_tick} == {
         topic: 60 for topic in per_tick}
