@@ -243,8 +243,11 @@ def test_monitor_counts_a_publisher_matched_only_once_its_node_knows_the_monitor
 # --------------------------------------------------------------------------- the plant
 
 
-def _plant_run(ros_context: Any, executor: Any, follow: bool) -> tuple[Any, Any, list[Any]]:
-    """A lockstep plant of 4 ticks answered by a driver, run to its last tick."""
+def _plant_run(ros_context: Any, executor: Any, follow: bool,
+               never_acked: pytest.MonkeyPatch | None = None) -> tuple[Any, Any, list[Any]]:
+    """A lockstep plant of 4 ticks answered by a driver, run to its last tick; with
+    ``never_acked``, its status is never acknowledged (as by a follower in another process
+    before Fast DDS's heartbeat; one in this process acknowledges at once)."""
     from diagnostic_msgs.msg import DiagnosticStatus
     from test_nodes import _plant_rig, params_of
 
@@ -252,6 +255,8 @@ def _plant_run(ros_context: Any, executor: Any, follow: bool) -> tuple[Any, Any,
 
     values = params_of('wall_step', 0.02)['plant']
     node, driver, joints, pub = _plant_rig(ros_context, executor, values)
+    if never_acked is not None:
+        never_acked.setattr(node.status_publisher, 'wait_for_all_acked', lambda timeout: False)
     statuses = driver.listen('/plant/status', DiagnosticStatus) if follow else []
     if follow:
         spin_until(executor, lambda: node.status_publisher.get_subscription_count() >= 1, 30.0)
@@ -284,7 +289,8 @@ def test_completed_plant_keeps_spinning_while_followed_and_ends_when_left_alone(
     from puma_force_ros.nodes import plant_node
 
     monkeypatch.setattr(plant_node, 'COMPLETE_LINGER_S', 1e9)  # never by the bound
-    node, driver, statuses = _plant_run(ros_context, executor, follow=True)
+    node, driver, statuses = _plant_run(ros_context, executor, follow=True,
+                                        never_acked=monkeypatch)
     spin_until(executor, lambda: 'complete' in _states(statuses), 30.0)
     assert node.done is None  # complete, announced, still spinning
     for _ in range(20):
@@ -308,10 +314,26 @@ def test_completed_plant_ends_by_itself_when_nobody_stops_it(
     from puma_force_ros.nodes import plant_node
 
     monkeypatch.setattr(plant_node, 'COMPLETE_LINGER_S', 0.2)
-    node, _, statuses = _plant_run(ros_context, executor, follow=True)
+    node, _, statuses = _plant_run(ros_context, executor, follow=True, never_acked=monkeypatch)
     spin_until(executor, lambda: node.done is not None, 30.0)
     assert node.done == 0
     assert node.status_publisher.get_subscription_count() >= 1  # it was still followed
+    spin_until(executor, lambda: 'complete' in _states(statuses), 30.0)
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_completed_plant_acknowledged_by_its_follower_ends_without_the_bound(
+        ros_context: Any, executor: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A follower in the plant's own process acknowledges the status at once: the plant
+    ends then (the recorder of a composed graph or of an in-process test keeps following)."""
+    from puma_force_ros.nodes import plant_node
+
+    monkeypatch.setattr(plant_node, 'COMPLETE_LINGER_S', 1e9)
+    node, _, statuses = _plant_run(ros_context, executor, follow=True)
+    spin_until(executor, lambda: node.done is not None, 30.0)
+    assert node.done == 0
+    assert node.status_publisher.get_subscription_count() >= 1  # still followed
     spin_until(executor, lambda: 'complete' in _states(statuses), 30.0)
 
 

@@ -37,7 +37,8 @@ After ``duration_s`` (``round(duration_s / T_e)`` ticks, as the offline simulato
 logs 'scenario complete' with the tick count, publishes it on /plant/status and stops
 ticking; it then keeps spinning (so that status reaches its readers) until it is stopped
 (the launcher stops it as soon as it has that status), until its status topic has no
-subscriber left, or at most ``COMPLETE_LINGER_S`` (a plant started by hand); `done` then
+subscriber left or every one has acknowledged it, or at most ``COMPLETE_LINGER_S`` (a plant
+started by hand); `done` then
 becomes 0, which ends ``main`` with status 0. A diverged plant ends at once with status 1.
 Commands with non-finite values or wrong lengths are rejected and counted, never integrated;
 saturated ticks are counted (core ``Plant.saturations``).
@@ -67,6 +68,7 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -287,11 +289,13 @@ class PlantNode(Node):
         self._linger()
 
     def _linger(self) -> None:
-        """End the completed run (`done` = 0) once nobody follows the status any more or
-        ``COMPLETE_LINGER_S`` has passed."""
+        """End the completed run (`done` = 0) once nobody follows the status any more,
+        every follower has acknowledged it (at once in this process; from another, after
+        Fast DDS's periodic heartbeat) or ``COMPLETE_LINGER_S`` has passed."""
         assert self._completed_at is not None
         alone = self.status_publisher.get_subscription_count() == 0
-        if alone or time.monotonic() - self._completed_at >= COMPLETE_LINGER_S:
+        if (alone or self.status_publisher.wait_for_all_acked(Duration(seconds=0))
+                or time.monotonic() - self._completed_at >= COMPLETE_LINGER_S):
             if self._linger_timer is not None:
                 self._linger_timer.cancel()
             self.done = 0
