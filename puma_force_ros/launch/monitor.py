@@ -46,6 +46,11 @@ class RunMonitor:
     namespace : str
         The graph's namespace: the monitor joins it with the nodes' remapping of /clock, and
         keeps only the /diagnostics statuses of its nodes.
+    follow_status : bool
+        Subscribe to the plant's status at once (else only when `follow_status` is called:
+        the plant holds tick 0 until that subscription is matched, which is how the launcher
+        starts the plant together with the other nodes yet lets it tick only once the
+        monitor is matched with every publisher).
 
     Attributes
     ----------
@@ -63,8 +68,12 @@ class RunMonitor:
     #: Signal topics published by other nodes than the plant.
     NON_PLANT_TOPICS = tuple(t for t in SIGNAL_TOPICS if graph.topic(t).publisher != 'plant')
 
+    #: A node that has not answered the monitor's parameter request is asked again after
+    #: this long [s] (`_probe`).
+    PROBE_PERIOD_S = 0.1
+
     def __init__(self, scenario: Scenario, domain_id: int, signals: bool = True,
-                 namespace: str = '/') -> None:
+                 namespace: str = '/', follow_status: bool = True) -> None:
         import rclpy
         from rclpy.context import Context
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -96,6 +105,9 @@ class RunMonitor:
         self.last_message_wall = time.monotonic()
         self.diagnostics: dict[str, dict[str, str]] = {}
         self.plant_events: list[tuple[str, str, dict[str, str], float]] = []
+        self._probes: dict[str, Any] = {}  # node -> parameter client (`_probe`)
+        self._probe_sent: dict[str, float] = {}
+        self._answered: set[str] = set()
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import JointState
@@ -107,11 +119,12 @@ class RunMonitor:
         # Volatile, as the plant offers it (no state of an earlier run may reach this one):
         # the plant announces its first state only once this subscription is matched
         # (its wait_for_status_subscribers).
-        latched = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.VOLATILE)
-        status = graph.topic('plant/status').ros_name
-        self._status_sub = self.node.create_subscription(DiagnosticStatus, status, noop,
-                                                         latched)
+        self._status_qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                                      durability=DurabilityPolicy.VOLATILE)
+        self._status_type = DiagnosticStatus
+        self._status_sub: Any = None
+        if follow_status:
+            self.follow_status()
         self._subs = [
             (topic, self.node.create_subscription(types[topic], topic, noop, deep))
             for topic in (self.SIGNAL_TOPICS if signals else ())
@@ -124,8 +137,16 @@ class RunMonitor:
         self._clock_sub = self.node.create_subscription(Clock, '/clock', noop, deep)
         self._joint_sub = self.node.create_subscription(JointState, 'joint_states', noop,
                                                         deep, raw=True)
+        # Made after the signal subscriptions: see unmatched_topics.
         self._diag_sub = self.node.create_subscription(DiagnosticArray, '/diagnostics', noop,
                                                        QoSProfile(depth=100))
+
+    def follow_status(self) -> None:
+        """Subscribe to the plant's status topic (once; see the ``follow_status`` parameter)."""
+        if self._status_sub is None:
+            self._status_sub = self.node.create_subscription(
+                self._status_type, graph.topic('plant/status').ros_name, lambda msg: None,
+                self._status_qos)
 
     @staticmethod
     def _take(sub: Any) -> Any:
@@ -178,6 +199,7 @@ class RunMonitor:
                     continue  # a node of another namespace
                 self.diagnostics[status.name[len(self._status_prefix):]] = {
                     kv.key: kv.value for kv in status.values}
+        count += self._take_answers()
         while (msg := self._take(self._status_sub)) is not None:
             count += 1
             try:
@@ -210,10 +232,79 @@ class RunMonitor:
                 return sorted(found)
             time.sleep(0.02)
 
-    def unmatched_topics(self) -> list[str]:
-        """The non-plant signal topics whose publisher the monitor is not matched with yet."""
-        return [topic for topic, sub in self._subs
-                if topic in self.NON_PLANT_TOPICS and sub.get_publisher_count() < 1]
+    def heard_from(self, node: str) -> bool:
+        """Whether this graph's node ``node`` has answered the monitor: a /diagnostics
+        status of it taken, or an answer to the monitor's parameter request (`_probe`)."""
+        return node in self._answered or any(
+            name.split(':', 1)[0] == node for name in self.diagnostics)
+
+    def _probe(self, node: str) -> None:
+        """Ask ``node`` for no parameter (its ``get_parameters`` service), again every
+        `PROBE_PERIOD_S` until it answers; `poll` takes the answer.
+
+        The request's client is made now, after the signal subscriptions, and a node can
+        answer only once it knows the client's response reader, so (discovery being in
+        order, see `unmatched_topics`) an answer shows that it knows the signal
+        subscriptions too, without waiting for its first 1 Hz /diagnostics.
+        """
+        from rcl_interfaces.srv import GetParameters
+
+        client = self._probes.get(node)
+        if client is None:
+            client = self.node.create_client(GetParameters, f'{node}/get_parameters')
+            self._probes[node] = client
+        now = time.monotonic()
+        if now - self._probe_sent.get(node, -math.inf) < self.PROBE_PERIOD_S:
+            return
+        if not client.service_is_ready():
+            return
+        self._probe_sent[node] = now
+        with client.handle:
+            client.handle.send_request(GetParameters.Request())
+
+    def _take_answers(self) -> int:
+        count = 0
+        for node, client in list(self._probes.items()):
+            while True:
+                with client.handle:
+                    got = client.handle.take_response(client.srv_type.Response)
+                if got is None or got[0] is None:
+                    break
+                count += 1
+                self._answered.add(node)
+            if node in self._answered:
+                self._probes.pop(node)
+                self.node.destroy_client(client)
+        return count
+
+    def unmatched_topics(self, two_way: bool = True) -> list[str]:
+        """The non-plant signal topics whose publisher may not reach the monitor yet.
+
+        Matched means both ways: this subscription sees the topic's publisher, and the
+        publisher's node has discovered this subscription, which the monitor knows once it
+        has taken a /diagnostics status of that node (its 1 Hz `Health`) or its answer to
+        a parameter request made after the signal subscriptions (`_probe`). Discovery takes
+        a participant's subscriptions in the order they were made, one reliable stream
+        (SEDP), and the /diagnostics subscription is made after the signal ones, so a node
+        whose /diagnostics reach the monitor also knows its signal subscriptions and
+        publishes to them (a node publishes a tick to every subscription it knows of). The
+        subscription seeing its publisher is not enough: the two sides discover each other
+        separately, a lost discovery message being resent only after Fast DDS's 1 s
+        heartbeat, so a node can publish its first ticks before it knows the monitor.
+
+        With ``two_way`` false only the first condition is checked: right for nodes that
+        share the plant's process (``bringup --compose``, one participant), since the plant
+        starts only once it knows the status subscription, made after the signal ones
+        (`follow_status`), so by then its process knows those too.
+        """
+        missing = [topic for topic, sub in self._subs
+                   if topic in self.NON_PLANT_TOPICS and (
+                       sub.get_publisher_count() < 1
+                       or (two_way and not self.heard_from(graph.topic(topic).publisher)))]
+        if two_way:
+            for node in {graph.topic(topic).publisher for topic in missing}:
+                self._probe(node)
+        return missing
 
     def real_time_factor(self) -> float:
         """Simulated over wall time since the first /clock (nan before two samples)."""
