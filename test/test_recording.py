@@ -262,3 +262,46 @@ def test_recorder_process_closes_file_on_sigterm(
             assert not log.truncated
             assert log.message_counts() == {'/joint_states': len(ticks)}
     assert f'to {path}' in output
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_recorder_follows_the_plant_status_only_once_the_loop_is_matched(
+        ros_context: Any, executor: Any, tmp_path: Path) -> None:
+    """The plant holds tick 0 until its status subscribers are there, the recorder among
+    them: the recorder subscribes to the status only once its own side has matched a
+    publisher of every per-tick topic of the loop nodes."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from puma_force_ros import graph
+    from puma_force_ros.messages.common import message_class
+    from puma_force_ros.nodes.endpoints import LOOP_QOS
+    from puma_force_ros.nodes.recorder_node import RecorderNode
+
+    recorder = RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter('output_path', value=str(tmp_path / 'gate.mcap')),
+        Parameter('discovery_period_s', value=0.05)])
+    executor.add_node(recorder)
+    status = recorder.resolve_topic_name(graph.topic('plant/status').ros_name)
+    loop = [t for t in graph.TOPIC_SPECS if t.per_tick and graph.node(t.publisher).in_loop]
+    publishers = rclpy.create_node('publishers', context=ros_context)
+    executor.add_node(publishers)
+    made = []
+    for spec in loop[:-1]:
+        made.append(publishers.create_publisher(
+            message_class(spec.type_name), spec.ros_name, LOOP_QOS))
+    # every topic but one matched: no status subscription, however long it is given
+    spin_until(executor, lambda: all(p.get_subscription_count() >= 1 for p in made), 20.0)
+    end = time.monotonic() + 0.5
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.02)
+    assert status not in recorder.counts
+    assert publishers.count_subscribers(status) == 0
+    made.append(publishers.create_publisher(
+        message_class(loop[-1].type_name), loop[-1].ros_name, LOOP_QOS))
+    spin_until(executor, lambda: publishers.count_subscribers(status) == 1, 20.0)
+    assert status in recorder.counts
+    recorder.close()
+    recorder.destroy_node()
+    publishers.destroy_node()

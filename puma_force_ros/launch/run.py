@@ -41,15 +41,6 @@ EXIT_USAGE = 2
 #: The variable nodes/runtime.py watch_parent reads (kept literal: no rclpy import here).
 PARENT_VARIABLE = 'PUMA_FORCE_ROS_PARENT_PID'
 
-#: With a recorder in its own process, the plant may start only this long [s] after the
-#: monitor saw every signal publisher (`Launcher._follow_status_when_matched`). A node
-#: publishes its first tick once it sees the recorder's subscriptions, but the recorder
-#: receives it only once its own side has matched the node's publisher, which discovery
-#: does separately; a lost discovery message is resent after Fast DDS's 1 s heartbeat. The
-#: launcher cannot see the recorder's side, so it leaves that much time (without it, a 0.2 s
-#: run recorded none of the controller's topics in one run of three).
-RECORDER_MARGIN_S = 1.0
-
 #: Fast DDS reads its default participant profile from the file this variable names.
 PROFILES_VARIABLE = 'FASTDDS_DEFAULT_PROFILES_FILE'
 
@@ -364,16 +355,8 @@ class Launcher:
         (or a node ended) first."""
         if self.monitor is not None and not self._wait_for_publishers():
             return False
-        if 'recorder' in self.children:
-            self.phase('signal publishers seen')  # (without a monitor: now)
-            until = self.phases['signal publishers seen'] + RECORDER_MARGIN_S
-            while time.monotonic() < until:
-                self._check_stop()
-                if self._check_children():
-                    return False
-                if self.monitor is not None:
-                    self.monitor.poll()
-                time.sleep(0.01)
+        # (a recorder subscribes to the status itself once its side of the loop's topics
+        # has matched: the plant waits for both, nodes/recorder_node.py)
         assert self.observer is not None
         self.observer.follow_status()
         self.phase('status subscribed')

@@ -251,7 +251,7 @@ class PlantNode(Node):
         if self._watchdog is not None:
             self._watchdog.cancel()
             self._watchdog = None
-        if self._loop_timer is None and self.done is None:
+        if self._loop_timer is None and self.finished is None:
             self._loop_timer = steady_timer(self, self._period_s, self._realtime_tick)
 
     # ------------------------------------------------------------------ ticks

@@ -33,6 +33,12 @@ What is written (see `puma_force_ros.io.mcap_log.McapLogWriter`):
   from the ``run_metadata_json`` parameter) and ``version`` ({'puma_force_ros'}), written
   first so that a file cut short by a crash still holds them.
 
+The plant's status topic is subscribed last, once the recorder's own side has matched a
+publisher of every per-tick topic of the loop nodes: the plant holds tick 0 until its status
+has the subscribers the launcher set (this recorder among them), so the recording holds
+every tick from the first (a node sees the recorder's subscription, and publishes, before
+the recorder has matched the node's publisher on its side).
+
 The recorded queues are emptied every ``TAKE_PERIOD_S`` (10 ms) of wall time, by a timer
 (the subscriptions are `puma_force_ros.nodes.executor.polled`: the process wakes once a
 period, not once a message), and once more when the file is closed. The file is flushed every
@@ -224,8 +230,12 @@ class RecorderNode(Node):
         self._flush_timer = steady_timer(self, values['flush_period_s'], self._flush)
         self._take_timer = steady_timer(self, TAKE_PERIOD_S, self._take_all)
         self._discovery_timer = steady_timer(self, values['discovery_period_s'], self.discover)
+        self._status_topic = self.resolve_topic_name(graph.topic('plant/status').ros_name)
+        self._status_deferred = self._wanted(self._status_topic)
         self._subscribe_contract_topics()
         self.discover()
+        self._status_gate = (steady_timer(self, 0.02, self._follow_status_when_matched)
+                             if self._status_deferred else None)
         self.get_logger().info(f'Recording to {self._log.path}')
 
     # ------------------------------------------------------------------ set-up
@@ -276,8 +286,36 @@ class RecorderNode(Node):
         for spec in graph.TOPIC_SPECS:
             # resolved in this node's namespace, remappings (of /clock) applied
             topic = self.resolve_topic_name(spec.ros_name)
-            if self._wanted(topic):
+            if self._wanted(topic) and not (self._status_deferred
+                                            and topic == self._status_topic):
                 self._subscribe(topic, spec.type_name)
+
+    def _loop_topics_matched(self) -> bool:
+        """Whether this recorder's subscription of every per-tick topic of the loop nodes
+        (`puma_force_ros.graph`) has matched a publisher, on its own side."""
+        for spec in graph.TOPIC_SPECS:
+            if not spec.per_tick or not graph.node(spec.publisher).in_loop:
+                continue
+            entry = self._topics.get(self.resolve_topic_name(spec.ros_name))
+            if entry is not None and entry.subscription.get_publisher_count() < 1:
+                return False
+        return True
+
+    def _follow_status_when_matched(self) -> None:
+        """Subscribe to the plant's status once the loop's topics are matched.
+
+        A node publishes its first tick once it sees this recorder's subscription, but the
+        recorder takes it only once its own side has matched the node's publisher, which
+        discovery does separately. The plant holds tick 0 until its status has the
+        subscribers the launcher set (``wait_for_status_subscribers``, this recorder among
+        them), so no tick goes out before the recording can hold it.
+        """
+        if self._closed or not self._loop_topics_matched():
+            return
+        assert self._status_gate is not None
+        self._status_gate.cancel()
+        self._status_deferred = False
+        self._subscribe(self._status_topic, graph.topic('plant/status').type_name)
 
     def discover(self) -> None:
         """Subscribe to every matching topic not yet recorded."""
@@ -286,6 +324,8 @@ class RecorderNode(Node):
         for topic, types in self.get_topic_names_and_types():
             if topic in self._topics or topic in self._skipped or not self._wanted(topic):
                 continue
+            if self._status_deferred and topic == self._status_topic:
+                continue  # `_follow_status_when_matched`
             if len(types) != 1:
                 self.get_logger().warning(
                     f'Not recording {topic}: it has several types {types}.')
