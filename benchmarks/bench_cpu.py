@@ -63,8 +63,10 @@ def _cpu(root: int) -> dict[str, float]:
                 fields = f.read().rsplit(')', 1)[1].split()
         except OSError:
             continue
-        name = next((a.rsplit('.', 1)[-1] for a in argv if a.startswith('puma_force_ros.')),
-                    os.path.basename(argv[0]))
+        # a node's module (after launch/gate's arguments), else the launcher's
+        modules = [a for a in argv if a.startswith('puma_force_ros.nodes.')]
+        named = [a for a in argv if a.startswith('puma_force_ros.')]
+        name = (modules or named or [os.path.basename(argv[0])])[-1].rsplit('.', 1)[-1]
         out[name] = out.get(name, 0.0) + (int(fields[11]) + int(fields[12])) / _TICKS
     return out
 

@@ -8,10 +8,16 @@
 
 Every node (plant, ft_sensor, trajectory, controller and, unless ``--no-record`` /
 ``--no-view``, recorder and visualization)
-runs as its own process::
+runs as its own process, all started at once through ``puma_force_ros.launch.gate`` (each
+imports its code at once and joins the graph only when the launcher releases it, after the
+check for another graph on the domain)::
 
-    python -m puma_force_ros.nodes.<x>_node --ros-args --params-file config/defaults.yaml \\
-        --params-file config/scenarios/<scenario>.yaml --params-file <run>.overrides.yaml
+    python -m puma_force_ros.launch.gate <module> <module> --ros-args \\
+        --params-file config/defaults.yaml --params-file config/scenarios/<scenario>.yaml \\
+        --params-file <run>.overrides.yaml
+
+which runs ``<module>`` (``puma_force_ros.nodes.<x>_node``) as ``python -m`` would, once
+released,
 
 where the generated overrides file holds the command-line choices (controller ``kind``, plant
 ``mode``, ``duration_s``, ``--param`` values, ``use_sim_time: true`` for every node but the
@@ -26,8 +32,9 @@ An in-process monitor node follows /clock and the controller's signals to show p
 time, real-time factor, |F_d - F_e|) and collects F_e, F_d, X, X_d and v per tick to print the
 metrics table at the end. It also follows the plant's status topic (/plant/status: graph
 matched, lockstep stalled, scenario complete with the plant's own timing), even with
-``--no-monitor``. The run ends when the plant exits with status 0 (scenario complete);
-the other nodes are then stopped (SIGINT, SIGTERM after a grace period, SIGKILL), the recorder
+``--no-monitor``; the plant holds tick 0 until that subscription (made once the monitor is
+matched with every publisher) and the recorder's exist. The run ends on the plant's
+'complete' status (or when the plant exits with status 0); the nodes are then stopped (SIGINT, SIGTERM after a grace period, SIGKILL), the recorder
 last so that it closes its file. Ctrl-C or SIGTERM to the launcher stops everything the same
 way. If a node dies unexpectedly the launcher names it, stops the others and exits with
 status 1 (nodes listed in ``--restart`` are restarted instead, at most ``--max-restarts``
