@@ -34,8 +34,9 @@ metrics table at the end. It also follows the plant's status topic (/plant/statu
 matched, lockstep stalled, scenario complete with the plant's own timing), even with
 ``--no-monitor``; the plant holds tick 0 until that subscription (made once the monitor is
 matched with every publisher) and the recorder's exist. The run ends on the plant's
-'complete' status (or when the plant exits with status 0); the nodes are then stopped (SIGINT, SIGTERM after a grace period, SIGKILL), the recorder
-last so that it closes its file. Ctrl-C or SIGTERM to the launcher stops everything the same
+'complete' status (or when the plant exits with status 0); the nodes are then stopped
+(SIGINT, SIGTERM after a grace period, SIGKILL), the recorder last so that it closes its
+file. Ctrl-C or SIGTERM to the launcher stops everything the same
 way. If a node dies unexpectedly the launcher names it, stops the others and exits with
 status 1 (nodes listed in ``--restart`` are restarted instead, at most ``--max-restarts``
 times; a restarted recorder writes ``<stem>.part2.mcap`` ..., read as one run by report and

@@ -242,18 +242,14 @@ class LeanExecutor(SingleThreadedExecutor):
         entities = self._entities
         ws = entities.wait_set
         ws.clear_entities()
-        for handle in entities.subscriptions:
-            ws.add_subscription(handle)
-        for handle in entities.timers:
-            ws.add_timer(handle)
-        for handle in entities.services:
-            ws.add_service(handle)
-        for handle in entities.clients:
-            ws.add_client(handle)
-        for handle in entities.guards:
-            ws.add_guard_condition(handle)
-        for handle in entities.own_guards:
-            ws.add_guard_condition(handle)
+        for add, handles in ((ws.add_subscription, entities.subscriptions),
+                             (ws.add_timer, entities.timers),
+                             (ws.add_service, entities.services),
+                             (ws.add_client, entities.clients),
+                             (ws.add_guard_condition, entities.guards),
+                             (ws.add_guard_condition, entities.own_guards)):
+            for handle in handles:
+                add(handle)
         # QoS events are looked at every event_period_s only (module docstring)
         waitables = entities.waitables
         cut = False
