@@ -17,6 +17,7 @@ from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 import yaml
 
 from puma_force_ros.errors import LogFileError, MessageDefinitionError, PumaForceError
@@ -424,3 +425,27 @@ def test_writer_close_is_idempotent_and_refuses_overwrite(tmp_path: Path) -> Non
     McapLogWriter(path, overwrite=True).close()
     with pytest.raises(ValueError, match='compression'):
         McapLogWriter(tmp_path / 'y.mcap', compression='gzip')
+
+
+def test_a_topic_registered_after_the_last_message_keeps_the_file_valid(tmp_path: Path) -> None:
+    """A topic added after the last message (and never written) is in the rosbag2 metadata
+    with 0 messages, not a channel of the summary missing from the data (which mcap's
+    writer would give, dropping the chunk that has no message)."""
+    path = tmp_path / 'late.mcap'
+    with McapLogWriter(path) as log:
+        log.add_topic('/a', 'std_msgs/msg/String')
+        log.write('/a', serialize_message(String(data='x')), 1, 1)
+        log.flush()
+        log.add_topic('/late', 'std_msgs/msg/String')
+    result = subprocess.run(
+        [_pymcap_cli(), 'doctor', str(path)],
+        capture_output=True, text=True, timeout=60, check=False,
+        env={**os.environ, 'COLUMNS': '200', 'NO_COLOR': '1'},
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+    with McapLogReader(path) as reader:
+        assert reader.message_counts() == {'/a': 1}
+        info = yaml.safe_load(reader.metadata()['rosbag2']['serialized_metadata'])
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in info['topics_with_message_count']}
+    assert counts == {'/a': 1, '/late': 0}

@@ -191,6 +191,7 @@ class McapLogWriter:
         self._writer.start(profile='ros2', library=f'puma_force_ros {library_version()}')
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
+        self._definitions: dict[str, str] = {}
         self._topics: dict[str, tuple[str, str, str]] = {}  # topic -> (type, qos, hash)
         self._stats: dict[str, _TopicStats] = {}
         self._closed = False
@@ -216,7 +217,7 @@ class McapLogWriter:
         if self._closed:
             raise ValueError(f'The log {self._path} is closed.')
 
-    def add_topic(self, topic: str, type_name: str, qos_yaml: str | None = None) -> int:
+    def add_topic(self, topic: str, type_name: str, qos_yaml: str | None = None) -> None:
         """Register a topic; adding the same topic with the same type again is a no-op.
 
         Parameters
@@ -229,35 +230,44 @@ class McapLogWriter:
             The ``offered_qos_profiles`` text (see `puma_force_ros.io.qos.qos_yaml`); by
             default one profile with rclpy's defaults (keep last 10, reliable, volatile).
 
-        Returns
-        -------
-        int
-            The MCAP channel id.
-
         Raises
         ------
         ValueError
             If the topic is already registered with another type, or the log is closed.
         MessageDefinitionError
             If the type's definition is not installed.
+
+        Notes
+        -----
+        The topic's MCAP schema and channel records are written with its first message: a
+        chunk without messages is never written (mcap's writer drops it), so a channel
+        registered after the last message would be in the summary but not in the data, which
+        MCAP checkers refuse. A topic that never gets a message is in the rosbag2 metadata
+        only (``topics_with_message_count``, 0 messages).
         """
         self._check_open()
         if not isinstance(topic, str) or not topic:
             raise ValueError(f'A topic name must be a non-empty string; got {topic!r}.')
         name = normalize_type_name(type_name)
-        if topic in self._channels:
+        if topic in self._topics:
             if self._topics[topic][0] != name:
                 raise ValueError(
                     f'Topic {topic!r} is already registered with type '
                     f'{self._topics[topic][0]!r}, not {name!r}.'
                 )
-            return self._channels[topic]
+            return
+        definition = message_definition(name)  # refused now, not at the first message
+        qos = default_qos_yaml() if qos_yaml is None else qos_yaml
+        self._topics[topic] = (name, qos, type_hash(name))
+        self._definitions[name] = definition
+        self._stats[topic] = _TopicStats()
+
+    def _channel(self, topic: str) -> int:
+        """The MCAP channel of a registered topic, its records written now if not yet."""
+        name, qos, digest = self._topics[topic]
         if name not in self._schemas:
             self._schemas[name] = self._writer.register_schema(
-                name=name, encoding='ros2msg', data=message_definition(name).encode('utf-8')
-            )
-        qos = default_qos_yaml() if qos_yaml is None else qos_yaml
-        digest = type_hash(name)
+                name=name, encoding='ros2msg', data=self._definitions[name].encode('utf-8'))
         channel_id = self._writer.register_channel(
             topic=topic,
             message_encoding='cdr',
@@ -265,8 +275,6 @@ class McapLogWriter:
             metadata={'offered_qos_profiles': qos, 'topic_type_hash': digest},
         )
         self._channels[topic] = channel_id
-        self._topics[topic] = (name, qos, digest)
-        self._stats[topic] = _TopicStats()
         return channel_id
 
     def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int) -> None:
@@ -290,12 +298,14 @@ class McapLogWriter:
             closed.
         """
         self._check_open()
-        channel_id = self._channels.get(topic)
-        if channel_id is None:
+        if topic not in self._topics:
             raise ValueError(f'Topic {topic!r} was not registered with add_topic.')
         for label, value in (('log_time_ns', log_time_ns), ('publish_time_ns', publish_time_ns)):
             if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < 2**64:
                 raise ValueError(f'{label} must be a non-negative integer [ns]; got {value!r}.')
+        channel_id = self._channels.get(topic)
+        if channel_id is None:
+            channel_id = self._channel(topic)
         self._writer.add_message(
             channel_id=channel_id,
             log_time=log_time_ns,
