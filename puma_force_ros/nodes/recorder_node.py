@@ -24,8 +24,9 @@ What is written (see `puma_force_ros.io.mcap_log.McapLogWriter`):
   receive time (e.g. the ``Float64MultiArray`` commands);
 - per topic: the channel metadata ``offered_qos_profiles`` (of the publishers seen when it
   was subscribed, or, for a topic subscribed before its publisher appeared, of those the graph
-  shows when its first message arrives; the graph's reliable volatile keep-last-1000 profile
-  for a topic that never had one) and ``topic_type_hash``;
+  shows when its first message arrives) and ``topic_type_hash``; a topic that never had a
+  message has no MCAP channel (`McapLogWriter.add_topic`) and is listed, with 0 messages and
+  the graph's reliable volatile keep-last-1000 profile, in the rosbag2 metadata only;
 - ``/tf`` and ``/tf_static`` (tf2_msgs/TFMessage, for 3D viewers) derived from each recorded
   ``/joint_states`` (`puma_force_ros.io.view_log.JointStateTf`), when ``/tf`` matches
   ``topics``: nothing publishes TF live;
