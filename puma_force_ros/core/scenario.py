@@ -59,6 +59,7 @@ __all__ = [
     'check_period_ratio',
     'check_joint_limits',
     'check_scenario_stability',
+    'run_ticks',
     'tuned_gains',
 ]
 
@@ -137,7 +138,7 @@ class Scenario:
     @property
     def ticks(self) -> int:
         """Number of control ticks in the run."""
-        return int(round(self.duration_s / self.control_period_s))
+        return run_ticks(self.duration_s, self.control_period_s)
 
     def initial_joint_positions(self) -> np.ndarray:
         """q (3,) [rad] of the initial position on the model's inverse-kinematics branch."""
@@ -188,6 +189,13 @@ class Scenario:
     def stability(self, command_delay_ticks: int = 0) -> LoopStability:
         """The worst sampled-loop verdict along the run (see ``sampled_loops``)."""
         return worst_stability(self.sampled_loops(command_delay_ticks))
+
+
+def run_ticks(duration_s: float, control_period_s: float) -> int:
+    """Control ticks of a run of ``duration_s`` [s] at T_e = ``control_period_s`` [s]:
+    round(duration / T_e), tick 0 included (the offline simulator and the plant node alike).
+    """
+    return int(round(duration_s / control_period_s))
 
 
 def check_period_ratio(control_period_s: float, plant_step_s: float) -> None:

@@ -38,7 +38,6 @@ from puma_force_ros.core.sensor import FtSensorModel
 from puma_force_ros.messages.cdr import wrench_stamped_fields
 from puma_force_ros.messages.decode import checked_force, time_to_ns
 from puma_force_ros.nodes.conversions import (
-    BASE_FRAME,
     MessageRejectedError,
     StampGuard,
     stamp_ns,
@@ -120,7 +119,7 @@ class FtSensorNode(Node):
             self.rejections('contact/wrench', exc)
             return
         self.guard.accept(ns)
-        if fields is not None and frame_id == BASE_FRAME and not any(torque_xyz):
+        if fields is not None and not any(torque_xyz):  # (the frame is checked above)
             self.publisher.publish(data)  # what the identity would publish, unchanged
         else:
             self._message = wrench_msg(ns, self.sensor.measure(force), out=self._message)

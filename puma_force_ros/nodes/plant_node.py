@@ -87,6 +87,7 @@ from puma_force_ros.core.scenario import (
     build_environment,
     build_plant_config,
     check_period_ratio,
+    run_ticks,
 )
 from puma_force_ros.errors import ConfigurationError, PlantDivergedError
 from puma_force_ros.messages.encode import status_msg
@@ -128,7 +129,7 @@ class PlantNode(Node):
         v = self.params.values
         self.mode: str = v['mode']
         self._period_s: float = v['control_period_s']
-        self.ticks: int = int(round(v['duration_s'] / self._period_s))
+        self.ticks: int = run_ticks(v['duration_s'], self._period_s)
         self._extra_subscribers: int = v['wait_for_subscribers']
         self._status_subscribers: int = v['wait_for_status_subscribers']
         self._command_timeout_ticks: int = v['command_timeout_ticks']

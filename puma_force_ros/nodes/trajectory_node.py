@@ -38,7 +38,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from puma_force_ros.core.scenario import build_reference
+from puma_force_ros.core.scenario import build_reference, run_ticks
 from puma_force_ros.nodes.conversions import (
     MessageRejectedError,
     StampGuard,
@@ -74,7 +74,7 @@ class TrajectoryNode(Node):
         values = self.params.values
         self._period_s = values['control_period_s']
         self._preview = values['preview_ticks']
-        self._last_tick = int(round(values['duration_s'] / self._period_s)) - 1
+        self._last_tick = run_ticks(values['duration_s'], self._period_s) - 1
         self._next_tick = 0  # the first tick whose reference is not yet out
         self.reference = build_reference(values)
         self.guard = StampGuard(self._period_s, _NO_HORIZON_NS, '/clock')
